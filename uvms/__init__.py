@@ -1,0 +1,1 @@
+"""uvms: underwater vehicle-manipulator system simulator (Andresen 2014)."""
