@@ -1,0 +1,1 @@
+"""Web server of the simulator: FastAPI app, real-time loop, viser scene."""

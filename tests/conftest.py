@@ -1,0 +1,46 @@
+"""Shared fixtures: the reference model, random states inside the joint limits."""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import uvms.model as um
+from uvms.params import read_toml
+
+
+@pytest.fixture(scope="session")
+def model() -> um.Model:
+    return um.load_model()
+
+
+@pytest.fixture(scope="session")
+def reference_raw() -> dict:
+    return read_toml(um.reference_params_path())
+
+
+def variant(raw: dict, edit) -> um.Model:
+    """A model from a deep copy of ``raw`` changed by ``edit(raw)``."""
+    new = copy.deepcopy(raw)
+    edit(new)
+    return um.Model(new, "variant")
+
+
+def random_state(model: um.Model, rng: np.random.Generator, speed: float = 0.5):
+    """Random pose and attitude, joints inside limits, velocities, torques and a current up to 1 m/s."""
+    xi = np.empty(13)
+    xi[0:3] = rng.uniform(-5, 5, 3)
+    Q = rng.normal(size=4)
+    xi[3:7] = Q / np.linalg.norm(Q)
+    xi[7:13] = rng.uniform(model.q_min, model.q_max)
+    zeta = rng.normal(scale=speed, size=12)
+    tau = rng.normal(scale=200.0, size=12)
+    vc = rng.normal(size=3)
+    vc *= rng.uniform(0, 1.0) / max(np.linalg.norm(vc), 1e-12)
+    return xi, zeta, tau, vc

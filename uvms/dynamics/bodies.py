@@ -1,0 +1,336 @@
+"""The per-body sums of eqs. 2.87-2.122 in one compiled pass.
+
+For every body i = b, 1..6 this projects onto the generalised forces, with J = J_i0:
+- optionally the rigid body (eqs. 2.84-2.88): M_RB = sum J^T M_RB,i J and the bias
+  J^T (M_RB,i J_dot zeta + V_i x* M_RB,i V_i); the public dynamics take these from pinocchio,
+  the integrator from here so that a whole step stays in compiled code (the tests hold the two
+  equal);
+- added mass (eqs. 2.100-2.101): M_A = sum J^T M_A,i J and the bias
+  J^T (M_A,i (J a_c + J_dot zeta_r) + C_A,i(V_r,i) V_r,i), where a_c = zeta_r_dot - zeta_dot is the
+  current's contribution (see ``uvms.dynamics.current``);
+- damping (eq. 2.122): J^T Ad^-T D_i(V_ci,r) V_ci,r at CG;
+- restoring forces (eq. 2.114, sign and g corrected, see ``uvms.dynamics.restoring``).
+
+Array layout shared with ``uvms.model.Model``: ``dh`` (6, 3) rows [a, d, alpha]; ``body`` (7, 20)
+rows [mass, volume, r_cg (3), r_cb (3), d_lin (6), d_quad (6)]; ``MA`` (7, 6, 6) added mass and
+``MRB`` (7, 6, 6) rigid-body inertia at each body frame origin; ``env`` [g, rho].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from uvms.dynamics import added_mass, chain, damping, restoring
+from uvms.quaternion import rotation
+
+BODY_COLUMNS = 20
+
+
+@njit(cache=True)
+def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
+    """out[:ncol] += J[:, :ncol]^T x for one body's Jacobian J (6, 12)."""
+    for c in range(ncol):
+        s = 0.0
+        for r in range(6):
+            s += J[r, c] * x[r]
+        out[c] += s
+
+
+@njit(cache=True)
+def _add_JtAB(
+    J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.ndarray, out: np.ndarray
+) -> None:
+    """out[:ncol, :ncol] += J^T A B for a body Jacobian J (6, 12), A (6, 6), B (6, 12); AB is scratch."""
+    for r in range(6):
+        for c in range(ncol):
+            s = 0.0
+            for k in range(6):
+                s += A[r, k] * B[k, c]
+            AB[r, c] = s
+    for a in range(ncol):
+        for c in range(ncol):
+            s = 0.0
+            for k in range(6):
+                s += J[k, a] * AB[k, c]
+            out[a, c] += s
+
+
+@njit(cache=True)
+def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.ndarray) -> None:
+    """out[:ncol, :ncol] += J^T A J for a symmetric A (6, 6); AJ (6, 12) is scratch."""
+    for r in range(6):
+        for c in range(ncol):
+            s = 0.0
+            for k in range(6):
+                s += A[r, k] * J[k, c]
+            AJ[r, c] = s
+    for a in range(ncol):
+        for c in range(a, ncol):
+            s = 0.0
+            for k in range(6):
+                s += J[k, a] * AJ[k, c]
+            out[a, c] += s
+            if c != a:
+                out[c, a] += s
+
+
+@njit(cache=True)
+def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    for r in range(6):
+        s = 0.0
+        for k in range(6):
+            s += A[r, k] * x[k]
+        out[r] = s
+
+
+@njit(cache=True)
+def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
+    for r in range(6):
+        s = 0.0
+        for c in range(ncol):
+            s += J[r, c] * x[c]
+        out[r] = s
+
+
+@njit(cache=True)
+def _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c):
+    """Shared first half: vehicle rotation, chain, Jacobians, zeta_r and the current term a_c."""
+    rotation(xi[3:7], R_0b)
+    chain.poses(dh, xi[7:13], R_b, p_b)
+    chain.body_jacobians(R_b, p_b, J)
+    chain.jacobian_derivatives(J, zeta[6:12], Jd)
+    for k in range(12):
+        zeta_r[k] = zeta[k]
+    vcb = np.empty(3)
+    for r in range(3):
+        vcb[r] = R_0b[0, r] * vc[0] + R_0b[1, r] * vc[1] + R_0b[2, r] * vc[2]
+        zeta_r[r] -= vcb[r]
+    w = zeta[3:6]
+    a_c[0] = w[1] * vcb[2] - w[2] * vcb[1]
+    a_c[1] = w[2] * vcb[0] - w[0] * vcb[2]
+    a_c[2] = w[0] * vcb[1] - w[1] * vcb[0]
+
+
+@njit(cache=True)
+def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
+    """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
+    for r in range(3):
+        out[r] = R_bi[0, r] * R_0b[2, 0] + R_bi[1, r] * R_0b[2, 1] + R_bi[2, r] * R_0b[2, 2]
+
+
+@njit(cache=True)
+def bias(
+    dh: np.ndarray,
+    body: np.ndarray,
+    MA: np.ndarray,
+    env: np.ndarray,
+    xi: np.ndarray,
+    zeta: np.ndarray,
+    vc: np.ndarray,
+    MRB: np.ndarray,
+    rigid: bool,
+    M_out: np.ndarray,
+    b_out: np.ndarray,
+) -> float:
+    """Inertia matrix and bias forces at (xi, zeta, v_c), without or with the rigid body.
+
+    Writes M_A (eq. 2.100) into ``M_out`` (12, 12) and
+    b = C_A(zeta_r) zeta_r - M_A H_n v_c + D(zeta_r) zeta_r + N(xi) into ``b_out`` (12,), so that
+    eq. 2.125 reads (M_RB + M_A) zeta_dot + C_RB(zeta) zeta + b = tau. With ``rigid`` true, M_RB is
+    added to ``M_out`` and C_RB(zeta) zeta to ``b_out``: then M_out zeta_dot + b_out = tau.
+
+    Args:
+        dh: DH table (6, 3).
+        body: per-body parameters (7, 20), see the module docstring.
+        MA: added mass at each body origin (7, 6, 6).
+        env: [g, rho].
+        xi: configuration [p_0b, Q_0b (scalar first), q], shape (13,).
+        zeta: system velocity [nu; q_dot], shape (12,).
+        vc: current velocity in F_0 [m/s], shape (3,).
+        MRB: rigid-body inertia at each body origin (7, 6, 6).
+        rigid: include the rigid-body terms.
+        M_out: output, shape (12, 12).
+        b_out: output, shape (12,).
+
+    Returns:
+        The largest angular-velocity component of any body relative to the water [rad/s], which
+        sets how stiff the quadratic damping is (``uvms.integrator``).
+    """
+    R_0b = np.empty((3, 3))
+    R_b = np.empty((7, 3, 3))
+    p_b = np.empty((7, 3))
+    J = np.empty((7, 6, 12))
+    Jd = np.empty((7, 6, 12))
+    zeta_r = np.empty(12)
+    a_c = np.zeros(12)
+    _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+    M_out[:, :] = 0.0
+    b_out[:] = 0.0
+    Vr = np.empty(6)
+    acc = np.empty(6)
+    tmp = np.empty(6)
+    F = np.empty(6)
+    Vc = np.empty(6)
+    Fc = np.empty(6)
+    dd = np.empty(6)
+    up = np.empty(3)
+    W = np.empty(6)
+    AJ = np.empty((6, 12))
+    Mt = np.empty((6, 6))
+    scratch = np.empty((5, 6))
+    w_max = 0.0
+    for i in range(7):
+        ncol = 6 + i
+        Ji = J[i]
+        Mi = MA[i]
+        row = body[i]
+        r_cg = row[2:5]
+        # relative twist and relative-acceleration bias: J a_c + J_dot zeta_r
+        _matvec_J(Ji, zeta_r, ncol, Vr)
+        _matvec_J(Ji, a_c, ncol, acc)
+        _matvec_J(Jd[i], zeta_r, ncol, tmp)
+        for r in range(6):
+            acc[r] += tmp[r]
+        _matvec6(Mi, acc, F)
+        _matvec6(Mi, Vr, tmp)
+        added_mass.coriolis_force(tmp, Vr, acc)
+        for r in range(6):
+            F[r] += acc[r]
+        # damping at CG
+        damping.cg_twist(Vr, r_cg, Vc)
+        damping.diagonal(row[8:14], row[14:20], Vc, dd)
+        for r in range(6):
+            Fc[r] = dd[r] * Vc[r]
+        for r in range(3, 6):
+            w_max = max(w_max, abs(Vc[r]))
+        damping.wrench_at_origin(Fc, r_cg, F)
+        # restoring forces enter with a minus sign (they stand on the left of eq. 2.125)
+        _body_up(R_0b, R_b[i], up)
+        restoring.wrench(up, row[0], row[1], r_cg, row[5:8], env, Fc, W)
+        for r in range(6):
+            F[r] -= W[r]
+        if rigid:
+            _rigid_body_force(Ji, Jd[i], MRB[i], zeta, ncol, scratch, F)
+            for r in range(6):
+                for c in range(6):
+                    Mt[r, c] = Mi[r, c] + MRB[i, r, c]
+        else:
+            Mt[:, :] = Mi
+        _add_JtX(Ji, F, ncol, b_out)
+        _add_JtAJ(Ji, Mt, ncol, AJ, M_out)
+    return w_max
+
+
+@njit(cache=True)
+def _rigid_body_force(
+    Ji: np.ndarray,
+    Jdi: np.ndarray,
+    Mi: np.ndarray,
+    zeta: np.ndarray,
+    ncol: int,
+    scratch: np.ndarray,
+    F: np.ndarray,
+) -> None:
+    """Add M_RB,i J_dot zeta + V x* (M_RB,i V), V = J zeta (eq. 2.80 without the zeta_dot part) to F."""
+    V = scratch[0]
+    acc = scratch[1]
+    p = scratch[2]
+    out = scratch[3]
+    _matvec_J(Ji, zeta, ncol, V)
+    _matvec_J(Jdi, zeta, ncol, acc)
+    _matvec6(Mi, acc, out)
+    for r in range(6):
+        F[r] += out[r]
+    _matvec6(Mi, V, p)
+    added_mass.coriolis_force(p, V, out)
+    for r in range(6):
+        F[r] += out[r]
+
+
+@njit(cache=True)
+def terms(
+    dh: np.ndarray,
+    body: np.ndarray,
+    MA: np.ndarray,
+    env: np.ndarray,
+    xi: np.ndarray,
+    zeta: np.ndarray,
+    vc: np.ndarray,
+    M_A_out: np.ndarray,
+    C_A_out: np.ndarray,
+    D_out: np.ndarray,
+    N_out: np.ndarray,
+    Xi_out: np.ndarray,
+) -> None:
+    """The matrices of eq. 2.126 that do not come from pinocchio.
+
+    Writes M_A (2.100), C_A(xi, zeta_r) (2.101, Kirchhoff form with J_dot along q_dot),
+    D(xi, zeta_r) (2.122), N(xi) (2.114) and Xi = -M_A H_n v_c - (C_A + D) H_m v_c (2.129).
+    With these, C_A zeta + D zeta + Xi equals the added-mass, damping and current part of
+    :func:`bias`, whatever the split.
+    """
+    R_0b = np.empty((3, 3))
+    R_b = np.empty((7, 3, 3))
+    p_b = np.empty((7, 3))
+    J = np.empty((7, 6, 12))
+    Jd = np.empty((7, 6, 12))
+    zeta_r = np.empty(12)
+    a_c = np.zeros(12)
+    _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+    M_A_out[:, :] = 0.0
+    C_A_out[:, :] = 0.0
+    D_out[:, :] = 0.0
+    N_out[:] = 0.0
+    Vr = np.empty(6)
+    p = np.empty(6)
+    Vc = np.empty(6)
+    dd = np.empty(6)
+    up = np.empty(3)
+    W = np.empty(6)
+    Ci = np.empty((6, 6))
+    Dfull = np.empty((6, 6))
+    Ad_inv = np.empty((6, 6))
+    AJ = np.empty((6, 12))
+    for i in range(7):
+        ncol = 6 + i
+        Ji = J[i]
+        Mi = MA[i]
+        row = body[i]
+        r_cg = row[2:5]
+        _matvec_J(Ji, zeta_r, ncol, Vr)
+        _matvec6(Mi, Vr, p)
+        added_mass.coriolis_matrix(p, Ci)
+        _add_JtAB(Ji, Mi, Jd[i], ncol, AJ, C_A_out)
+        _add_JtAB(Ji, Ci, Ji, ncol, AJ, C_A_out)
+        # D_i at CG moved to the origin: Ad^-T diag(dd) Ad^-1
+        damping.cg_twist(Vr, r_cg, Vc)
+        damping.diagonal(row[8:14], row[14:20], Vc, dd)
+        Ad_inv[:, :] = 0.0
+        for r in range(6):
+            Ad_inv[r, r] = 1.0
+        Ad_inv[0, 4] = r_cg[2]
+        Ad_inv[0, 5] = -r_cg[1]
+        Ad_inv[1, 3] = -r_cg[2]
+        Ad_inv[1, 5] = r_cg[0]
+        Ad_inv[2, 3] = r_cg[1]
+        Ad_inv[2, 4] = -r_cg[0]
+        for r in range(6):
+            for c in range(6):
+                s = 0.0
+                for k in range(6):
+                    s += Ad_inv[k, r] * dd[k] * Ad_inv[k, c]
+                Dfull[r, c] = s
+        _add_JtAJ(Ji, Dfull, ncol, AJ, D_out)
+        _body_up(R_0b, R_b[i], up)
+        restoring.wrench(up, row[0], row[1], r_cg, row[5:8], env, p, W)
+        for r in range(6):
+            W[r] = -W[r]
+        _add_JtX(Ji, W, ncol, N_out)
+        _add_JtAJ(Ji, Mi, ncol, AJ, M_A_out)
+    # Xi = M_A a_c - (C_A + D) H_m v_c, with H_m v_c = zeta - zeta_r
+    for r in range(12):
+        s = 0.0
+        for c in range(12):
+            s += M_A_out[r, c] * a_c[c] - (C_A_out[r, c] + D_out[r, c]) * (zeta[c] - zeta_r[c])
+        Xi_out[r] = s

@@ -1,0 +1,145 @@
+"""Compiled DH-chain kinematics for the per-step kernels: g_bi, J_i0 and J_i0_dot (eqs. 2.33-2.50).
+
+Pinocchio gives these too (``uvms.kinematics``), but reading its ``Data`` from Python costs
+~3 us per element, and the hydrodynamic sums need all seven bodies every call. These numba
+functions compute the same quantities in one pass without leaving compiled code; the tests
+compare them with pinocchio's on a separate ``Data`` and with finite differences.
+
+Conventions: body index 0 is the vehicle (frame F_b), bodies 1..6 the links (frames F_1..F_6 of
+the DH convention A_i = Rot_z(q_i) Trans_z(d_i) Trans_x(a_i) Rot_x(alpha_i)). A twist is
+[v; omega] (linear first), a body twist is expressed in the moving frame. ``J[i]`` is J_i0 of
+eq. 2.48, shape (6, 12), mapping zeta = [nu; q_dot] to the body twist V_0i of F_i.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+N_JOINTS = 6
+N_BODIES = 7
+NV = 12
+
+
+@njit(cache=True)
+def poses(dh: np.ndarray, q: np.ndarray, R_b: np.ndarray, p_b: np.ndarray) -> None:
+    """Poses g_bi = (R_b[i], p_b[i]) of every body frame F_i in F_b (F_0 of the chain is F_b).
+
+    Args:
+        dh: DH table, shape (6, 3), rows [a_i, d_i, alpha_i] in m, m, rad.
+        q: joint angles, shape (6,) [rad].
+        R_b: output rotations R_bi, shape (7, 3, 3); R_b[0] = I.
+        p_b: output positions p_bi in F_b [m], shape (7, 3); p_b[0] = 0.
+    """
+    R_b[0, :, :] = 0.0
+    R_b[0, 0, 0] = 1.0
+    R_b[0, 1, 1] = 1.0
+    R_b[0, 2, 2] = 1.0
+    p_b[0, :] = 0.0
+    A = np.empty((3, 3))
+    t = np.empty(3)
+    for i in range(N_JOINTS):
+        a = dh[i, 0]
+        d = dh[i, 1]
+        c = np.cos(q[i])
+        s = np.sin(q[i])
+        ca = np.cos(dh[i, 2])
+        sa = np.sin(dh[i, 2])
+        # Rot_z(q) Rot_x(alpha) and Rot_z(q) [a, 0, d]
+        A[0, 0] = c
+        A[0, 1] = -s * ca
+        A[0, 2] = s * sa
+        A[1, 0] = s
+        A[1, 1] = c * ca
+        A[1, 2] = -c * sa
+        A[2, 0] = 0.0
+        A[2, 1] = sa
+        A[2, 2] = ca
+        t[0] = a * c
+        t[1] = a * s
+        t[2] = d
+        for r in range(3):
+            p_b[i + 1, r] = p_b[i, r] + R_b[i, r, 0] * t[0] + R_b[i, r, 1] * t[1] + R_b[i, r, 2] * t[2]
+            for k in range(3):
+                R_b[i + 1, r, k] = R_b[i, r, 0] * A[0, k] + R_b[i, r, 1] * A[1, k] + R_b[i, r, 2] * A[2, k]
+
+
+@njit(cache=True)
+def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, J: np.ndarray) -> None:
+    """Body Jacobians J_i0 of eq. 2.48 for all seven bodies, shape (7, 6, 12).
+
+    Columns 0..5 are Ad_{g_bi}^{-1} (eq. 2.15); column 6 + k - 1 (joint k <= i) is the unit
+    twist of a rotation about z_{k-1} expressed in F_i, which equals the column
+    Ad_{g_bi}^{-1} X_k of eq. 2.45 with X_k from eq. 2.37: [R_bi^T (z x (p_bi - o)); R_bi^T z]
+    with z, o the axis and origin of F_{k-1} in F_b.
+    """
+    J[:, :, :] = 0.0
+    for i in range(N_BODIES):
+        # Ad_{g_bi}^{-1} = [[R^T, -R^T p^], [0, R^T]]
+        for r in range(3):
+            for k in range(3):
+                J[i, r, k] = R_b[i, k, r]
+                J[i, 3 + r, 3 + k] = R_b[i, k, r]
+        px = p_b[i, 0]
+        py = p_b[i, 1]
+        pz = p_b[i, 2]
+        for r in range(3):
+            # row r of -R^T p^ : -(R^T)[r, :] @ p^
+            c0 = R_b[i, 0, r]
+            c1 = R_b[i, 1, r]
+            c2 = R_b[i, 2, r]
+            J[i, r, 3] = -(c1 * pz - c2 * py)
+            J[i, r, 4] = -(-c0 * pz + c2 * px)
+            J[i, r, 5] = -(c0 * py - c1 * px)
+        for k in range(1, i + 1):
+            zx = R_b[k - 1, 0, 2]
+            zy = R_b[k - 1, 1, 2]
+            zz = R_b[k - 1, 2, 2]
+            dx = px - p_b[k - 1, 0]
+            dy = py - p_b[k - 1, 1]
+            dz = pz - p_b[k - 1, 2]
+            vx = zy * dz - zz * dy
+            vy = zz * dx - zx * dz
+            vz = zx * dy - zy * dx
+            col = 5 + k
+            for r in range(3):
+                J[i, r, col] = R_b[i, 0, r] * vx + R_b[i, 1, r] * vy + R_b[i, 2, r] * vz
+                J[i, 3 + r, col] = R_b[i, 0, r] * zx + R_b[i, 1, r] * zy + R_b[i, 2, r] * zz
+
+
+@njit(cache=True)
+def motion_cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """Motion cross product ad_a b = [w_a x v_b + v_a x w_b; w_a x w_b] of twists [v; w], shape (6,)."""
+    out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]
+    out[1] = a[5] * b[0] - a[3] * b[2] + a[2] * b[3] - a[0] * b[5]
+    out[2] = a[3] * b[1] - a[4] * b[0] + a[0] * b[4] - a[1] * b[3]
+    out[3] = a[4] * b[5] - a[5] * b[4]
+    out[4] = a[5] * b[3] - a[3] * b[5]
+    out[5] = a[3] * b[4] - a[4] * b[3]
+
+
+@njit(cache=True)
+def jacobian_derivatives(J: np.ndarray, qd: np.ndarray, Jd: np.ndarray) -> None:
+    """Time derivatives d/dt J_i0 for all bodies along the joint rates q_dot, shape (7, 6, 12).
+
+    J_i0 depends on q only. Differentiating Ad_{g_ki}^{-1} gives -ad(V_ki) Ad_{g_ki}^{-1}, so
+    column k of J_i0_dot is col_k x W_k with W_k = sum_{j > k, j <= i} q_dot_j col_j (the
+    velocity of F_i relative to the frame that carries joint k's axis); the six vehicle columns
+    use W = sum_{j <= i} q_dot_j col_j. This is the J^B_gi of eqs. 2.83 and 2.101.
+    """
+    Jd[:, :, :] = 0.0
+    W = np.empty(6)
+    col = np.empty(6)
+    out = np.empty(6)
+    for i in range(1, N_BODIES):
+        W[:] = 0.0
+        # walk the columns from the last joint of this body backwards, accumulating W_k
+        for c in range(5 + i, -1, -1):
+            for r in range(6):
+                col[r] = J[i, r, c]
+            motion_cross(col, W, out)
+            for r in range(6):
+                Jd[i, r, c] = out[r]
+            if c >= 6:
+                for r in range(6):
+                    W[r] += qd[c - 6] * col[r]

@@ -1,0 +1,140 @@
+"""Total dynamics of the UVMS in ocean current (thesis section 2.4.3.5, eqs. 2.125-2.129).
+
+    M(xi) zeta_dot + C(xi, zeta, zeta_r) zeta + D(xi, zeta_r) zeta + N(xi) + Xi(xi, zeta, zeta_r) = tau
+
+with M = M_RB + M_A, C = C_RB(zeta) + C_A(zeta_r). The rigid-body part comes from pinocchio
+(CRBA, RNEA, Coriolis matrix); added mass, damping, restoring forces and the current come from
+the compiled per-body pass of ``uvms.dynamics.bodies``. Shapes: xi (13,), zeta (12,), tau (12,),
+current v_c (3,) in F_0 [m/s]; tau is [force (N), moment (N m) on F_b in F_b; joint torques].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+from uvms.dynamics import bodies, rigid
+from uvms.quaternion import xi_to_pin
+
+if TYPE_CHECKING:
+    from uvms.model import Data, Model
+
+
+@dataclass(frozen=True)
+class DynamicsTerms:
+    """The terms of eq. 2.126 at one state; tau = M zeta_dot + C zeta + D zeta + N + Xi.
+
+    Attributes:
+        M: inertia M_RB + M_A, (12, 12), symmetric positive definite.
+        C: Coriolis and centripetal C_RB(zeta) + C_A(zeta_r), (12, 12); M_dot - 2 C is skew.
+        D: hydrodynamic damping D(xi, zeta_r), (12, 12).
+        N: restoring forces (gravity and buoyancy), (12,).
+        Xi: current term of eq. 2.129, (12,); zero without current.
+    """
+
+    M: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    N: np.ndarray
+    Xi: np.ndarray
+
+
+@njit(cache=True)
+def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """Solve A x = b for a symmetric positive definite A (Cholesky, in place on a copy)."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            out[:] = np.nan
+            return
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = y[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * out[k]
+        out[i] = t / L[i, i]
+
+
+@njit(cache=True)
+def _forward(dh, body, MA, env, MRB, xi, zeta, vc, M_RB, b_RB, tau, M_A, b, out):
+    bodies.bias(dh, body, MA, env, xi, zeta, vc, MRB, False, M_A, b)
+    for r in range(12):
+        b[r] = tau[r] - b_RB[r] - b[r]
+        for c in range(12):
+            M_A[r, c] += M_RB[r, c]
+    _solve_spd(M_A, b, out)
+
+
+def forward_dynamics(
+    model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, tau: np.ndarray, current: np.ndarray
+) -> np.ndarray:
+    """zeta_dot = M^-1 (tau - C zeta - D zeta - N - Xi), shape (12,); NaN if M is not positive definite."""
+    q = xi_to_pin(xi, data.q_pin)
+    M_RB = rigid.mass_matrix(model, data, q)
+    b_RB = rigid.coriolis_force(model, data, q, zeta)
+    out = np.empty(12)
+    _forward(
+        model.dh, model.body_array, model.added_mass_origin, model.env, model.rigid_inertia_origin,
+        xi, zeta, current, M_RB, b_RB, tau, data.M_A, data.b, out,
+    )  # fmt: skip
+    return out
+
+
+def inverse_dynamics(
+    model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, zeta_dot: np.ndarray, current: np.ndarray
+) -> np.ndarray:
+    """Tau of eq. 2.125 that produces ``zeta_dot`` at (xi, zeta) in current v_c, shape (12,)."""
+    q = xi_to_pin(xi, data.q_pin)
+    tau_RB = rigid.inverse_dynamics(model, data, q, zeta, zeta_dot)
+    bodies.bias(
+        model.dh, model.body_array, model.added_mass_origin, model.env,
+        xi, zeta, current, model.rigid_inertia_origin, False, data.M_A, data.b,
+    )  # fmt: skip
+    return tau_RB + data.M_A @ zeta_dot + data.b
+
+
+def mass_matrix(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
+    """M(xi) = M_RB + M_A (eq. 2.127), shape (12, 12)."""
+    return dynamics_terms(model, data, xi, data.zeros, np.zeros(3)).M
+
+
+def restoring_forces(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
+    """N(xi) of eq. 2.114 on the left-hand side of eq. 2.125, shape (12,)."""
+    return dynamics_terms(model, data, xi, data.zeros, np.zeros(3)).N
+
+
+def dynamics_terms(
+    model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, current: np.ndarray
+) -> DynamicsTerms:
+    """All terms of eq. 2.126 at (xi, zeta) in current v_c, as new arrays."""
+    q = xi_to_pin(xi, data.q_pin)
+    M_RB = rigid.mass_matrix(model, data, q)
+    C_RB = rigid.coriolis_matrix(model, data, q, zeta)
+    M_A = np.empty((12, 12))
+    C_A = np.empty((12, 12))
+    D = np.empty((12, 12))
+    N = np.empty(12)
+    Xi = np.empty(12)
+    bodies.terms(
+        model.dh, model.body_array, model.added_mass_origin, model.env,
+        xi, zeta, current, M_A, C_A, D, N, Xi,
+    )  # fmt: skip
+    return DynamicsTerms(M=M_RB + M_A, C=C_RB + C_A, D=D, N=N, Xi=Xi)

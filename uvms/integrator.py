@@ -1,0 +1,152 @@
+"""Fixed-step integration of the UVMS plant: classical RK4 with stiffness-aware substeps.
+
+State y = (xi, zeta) with xi_dot = J_a,s(xi) zeta (eq. 2.31) and zeta_dot from eq. 2.125. The
+light, heavily damped wrist links make the plant stiff: for the reference model the largest
+|eigenvalue| of M^-1 D is ~280 1/s at rest and grows with speed through the quadratic damping
+(~700 1/s at 1 rad/s wrist rates). One RK4 step of 8 ms (|lambda h| > 2.2, up to ~6) sits at or
+beyond RK4's stability limit of 2.8, so ``integrate`` splits each step into RK4 substeps of
+h <= STIFFNESS_MARGIN / lambda_est, with
+
+    lambda_est = lambda_lin + 2 lambda_quad w_max
+
+where lambda_lin bounds |eig(M^-1 D_lin)| and lambda_quad |eig(M^-1 D_quad,ang)| over the joint
+space (``Model.stiffness``; D_quad,ang holds the angular quadratic coefficients only, because the
+linear ones act on masses large enough to never be stiff), and w_max is the largest angular rate
+component of any body relative to the water at the start of the substep (the derivative of
+d |w| w is 2 d |w|). The substep count depends on
+the state only, so runs are reproducible bit for bit. The quaternion is renormalised after every
+substep; the whole step runs in compiled code (``uvms.dynamics.bodies`` with the rigid body).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+from uvms.dynamics import bodies
+from uvms.dynamics.total import _solve_spd
+from uvms.errors import SimulationDiverged
+
+if TYPE_CHECKING:
+    from uvms.model import Model
+
+STIFFNESS_MARGIN = 2.0  # |lambda h|, RK4 is stable up to 2.78 on the negative real axis
+MAX_SUBSTEPS = 10_000
+
+
+@njit(cache=True)
+def _derivative(dh, body, MA, env, MRB, xi, zeta, tau, vc, M, b, xi_dot, zeta_dot):
+    w_max = bodies.bias(dh, body, MA, env, xi, zeta, vc, MRB, True, M, b)
+    for r in range(12):
+        b[r] = tau[r] - b[r]
+    _solve_spd(M, b, zeta_dot)
+    # xi_dot = J_a,s zeta: [R_0b v; T_Q(Q) omega; q_dot]
+    w, x, y, z = xi[3], xi[4], xi[5], xi[6]
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    w /= n
+    x /= n
+    y /= n
+    z /= n
+    v0, v1, v2 = zeta[0], zeta[1], zeta[2]
+    xi_dot[0] = (1 - 2 * (y * y + z * z)) * v0 + 2 * (x * y - w * z) * v1 + 2 * (x * z + w * y) * v2
+    xi_dot[1] = 2 * (x * y + w * z) * v0 + (1 - 2 * (x * x + z * z)) * v1 + 2 * (y * z - w * x) * v2
+    xi_dot[2] = 2 * (x * z - w * y) * v0 + 2 * (y * z + w * x) * v1 + (1 - 2 * (x * x + y * y)) * v2
+    p, q, r_ = zeta[3], zeta[4], zeta[5]
+    xi_dot[3] = 0.5 * (-x * p - y * q - z * r_)
+    xi_dot[4] = 0.5 * (w * p - z * q + y * r_)
+    xi_dot[5] = 0.5 * (z * p + w * q - x * r_)
+    xi_dot[6] = 0.5 * (-y * p + x * q + w * r_)
+    for k in range(6):
+        xi_dot[7 + k] = zeta[6 + k]
+    return w_max
+
+
+@njit(cache=True)
+def rk4(dh, body, MA, env, MRB, xi, zeta, tau, vc, dt, lam_lin, lam_quad, xi_out, zeta_out):
+    """Advance (xi, zeta) by dt into (xi_out, zeta_out) with stiffness-aware RK4 substeps.
+
+    Returns the number of substeps taken, or -1 if the state became non-finite, or -2 if more
+    than MAX_SUBSTEPS were needed (a blow-up in velocity).
+    """
+    M = np.empty((12, 12))
+    b = np.empty(12)
+    kx = np.empty((4, 13))
+    kz = np.empty((4, 12))
+    xs = np.empty(13)
+    zs = np.empty(12)
+    xi_out[:] = xi
+    zeta_out[:] = zeta
+    t = 0.0
+    n = 0
+    while dt - t > 1e-12 * dt:
+        w_max = _derivative(dh, body, MA, env, MRB, xi_out, zeta_out, tau, vc, M, b, kx[0], kz[0])
+        h_max = STIFFNESS_MARGIN / max(lam_lin + 2.0 * lam_quad * w_max, 1e-9)
+        h = (dt - t) / max(1.0, np.ceil((dt - t) / h_max - 1e-9))
+        for s in range(1, 4):
+            c = 0.5 if s < 3 else 1.0
+            for k in range(13):
+                xs[k] = xi_out[k] + c * h * kx[s - 1, k]
+            for k in range(12):
+                zs[k] = zeta_out[k] + c * h * kz[s - 1, k]
+            _derivative(dh, body, MA, env, MRB, xs, zs, tau, vc, M, b, kx[s], kz[s])
+        for k in range(13):
+            xi_out[k] += h / 6.0 * (kx[0, k] + 2.0 * kx[1, k] + 2.0 * kx[2, k] + kx[3, k])
+        for k in range(12):
+            zeta_out[k] += h / 6.0 * (kz[0, k] + 2.0 * kz[1, k] + 2.0 * kz[2, k] + kz[3, k])
+        norm = np.sqrt(xi_out[3] ** 2 + xi_out[4] ** 2 + xi_out[5] ** 2 + xi_out[6] ** 2)
+        for k in range(3, 7):
+            xi_out[k] /= norm
+        for k in range(13):
+            if not np.isfinite(xi_out[k]):
+                return -1
+        for k in range(12):
+            if not np.isfinite(zeta_out[k]):
+                return -1
+        t += h
+        n += 1
+        if n > MAX_SUBSTEPS:
+            return -2
+    return n
+
+
+def integrate(
+    model: Model,
+    xi: np.ndarray,
+    zeta: np.ndarray,
+    tau: np.ndarray,
+    current: np.ndarray,
+    dt: float,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance the plant by one fixed step ``dt`` [s] with tau (12,) held constant.
+
+    Args:
+        model: the UVMS model.
+        xi: configuration (13,), unit quaternion Q_0b scalar first.
+        zeta: system velocity (12,).
+        tau: generalised forces (12,) [N, N m].
+        current: v_c in F_0 (3,) [m/s].
+        dt: step [s].
+        out: optional preallocated (xi_next, zeta_next) to write into.
+
+    Returns:
+        (xi_next, zeta_next), the quaternion renormalised.
+
+    Raises:
+        SimulationDiverged: the state became non-finite during the step.
+    """
+    xi_next, zeta_next = (np.empty(13), np.empty(12)) if out is None else out
+    lam_lin, lam_quad = model.stiffness
+    n = rk4(
+        model.dh, model.body_array, model.added_mass_origin, model.env, model.rigid_inertia_origin,
+        xi, zeta, tau, current, dt, lam_lin, lam_quad, xi_next, zeta_next,
+    )  # fmt: skip
+    if n < 0:
+        what = "a non-finite state" if n == -1 else f"more than {MAX_SUBSTEPS} substeps (runaway velocity)"
+        raise SimulationDiverged(
+            f"integration produced {what} within a step of {dt} s "
+            f"(max |zeta_i| = {np.abs(zeta).max():.3g}, max |tau_i| = {np.abs(tau).max():.3g})"
+        )
+    return xi_next, zeta_next

@@ -1,0 +1,268 @@
+"""Reading and validating the UVMS parameter file (TOML).
+
+The schema is the one of ``uvms/data/uvms_reference_params.toml``: sections ``[simulation]``,
+``[initial_state]``, ``[current]``, ``[arm.dh]``, ``[arm.limits]``, seven ``[[body]]`` tables
+(the vehicle, then links 1..6) and ``[control.*]``. Every error names the offending field with a
+dotted path (``body[2].mass``) and says what was expected, so a user can fix the file without
+reading this code.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uvms.errors import ModelError
+
+N_JOINTS = 6
+N_BODIES = N_JOINTS + 1
+DEFAULT_LINK_RADIUS = 0.1  # m, the thesis' link cylinders (section 4, Appendix B)
+
+
+def read_toml(path: str | Path, error: type[Exception] = ModelError) -> dict[str, Any]:
+    """Read a TOML file, turning I/O and syntax errors into ``error`` naming the file."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise error(f"{p}: file not found") from None
+    except OSError as exc:
+        raise error(f"{p}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{p}: malformed TOML: {exc}") from None
+
+
+class Fields:
+    """Typed access to a TOML table with error messages that carry the dotted path.
+
+    Args:
+        table: the parsed TOML table.
+        path: dotted path of ``table`` in the file, used as prefix of every message.
+        error: the exception class to raise.
+    """
+
+    def __init__(self, table: Any, path: str, error: type[Exception] = ModelError) -> None:
+        if not isinstance(table, Mapping):
+            raise error(f"{path}: expected a table, got {type(table).__name__}")
+        self.table = table
+        self.path = path
+        self.error = error
+
+    def _name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def fail(self, key: str, message: str) -> Exception:
+        """Return the error for ``key`` (to be raised by the caller)."""
+        return self.error(f"{self._name(key)}: {message}")
+
+    def has(self, key: str) -> bool:
+        """Whether ``key`` is present."""
+        return key in self.table
+
+    def sub(self, key: str, required: bool = True) -> Fields:
+        """The sub-table ``key`` (an empty one when absent and not required)."""
+        if key not in self.table:
+            if required:
+                raise self.fail(key, "missing table")
+            return Fields({}, self._name(key), self.error)
+        return Fields(self.table[key], self._name(key), self.error)
+
+    def reject_unknown(self, allowed: set[str]) -> None:
+        """Raise on keys outside ``allowed`` (catches typos such as ``damping_linaer``)."""
+        unknown = sorted(set(self.table) - allowed)
+        if unknown:
+            where = self.path or "file"
+            raise self.error(
+                f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
+            )
+
+    def number(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        minimum: float | None = None,
+        maximum: float | None = None,
+        strict_min: bool = False,
+    ) -> float:
+        """A finite real number, optionally bounded."""
+        if key not in self.table:
+            if default is None:
+                raise self.fail(key, "missing (expected a number)")
+            return float(default)
+        value = self.table[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(key, f"expected a number, got {type(value).__name__} {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(key, f"expected a finite number, got {x}")
+        if minimum is not None and (x <= minimum if strict_min else x < minimum):
+            raise self.fail(key, f"expected a number {'>' if strict_min else '>='} {minimum}, got {x}")
+        if maximum is not None and x > maximum:
+            raise self.fail(key, f"expected a number <= {maximum}, got {x}")
+        return x
+
+    def vector(
+        self,
+        key: str,
+        length: int,
+        default: Any = None,
+        *,
+        minimum: float | None = None,
+    ) -> np.ndarray:
+        """A list of ``length`` finite numbers, as a float array."""
+        if key not in self.table:
+            if default is None:
+                raise self.fail(key, f"missing (expected a list of {length} numbers)")
+            return np.array(default, dtype=float)
+        value = self.table[key]
+        if not isinstance(value, list):
+            raise self.fail(key, f"expected a list of {length} numbers, got {type(value).__name__}")
+        if len(value) != length:
+            raise self.fail(key, f"expected {length} numbers, got {len(value)}")
+        for k, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise self.fail(key, f"entry {k}: expected a number, got {type(v).__name__} {v!r}")
+        arr = np.array(value, dtype=float)
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise self.fail(key, f"entry {int(bad[0])}: expected a finite number, got {arr[bad[0]]}")
+        if minimum is not None and np.any(arr < minimum):
+            k = int(np.flatnonzero(arr < minimum)[0])
+            raise self.fail(key, f"entry {k}: expected a number >= {minimum}, got {arr[k]}")
+        return arr
+
+    def string(self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
+        """A string, optionally one of ``choices``."""
+        if key not in self.table:
+            if default is None:
+                raise self.fail(key, "missing (expected a string)")
+            return default
+        value = self.table[key]
+        if not isinstance(value, str):
+            raise self.fail(key, f"expected a string, got {type(value).__name__} {value!r}")
+        if choices is not None and value not in choices:
+            raise self.fail(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: bool) -> bool:
+        """A boolean."""
+        value = self.table.get(key, default)
+        if not isinstance(value, bool):
+            raise self.fail(key, f"expected true or false, got {value!r}")
+        return value
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Parameters of one rigid body of the UVMS, all in the body's own frame F_i (SI units).
+
+    Attributes:
+        name: body name (``vehicle``, ``link1`` ... ``link6``).
+        mass: m_i [kg].
+        volume: displaced volume nabla_i [m^3].
+        r_cg: vector from the origin of F_i to the centre of gravity, in F_i [m], shape (3,).
+        r_cb: vector from the origin of F_i to the centre of buoyancy, in F_i [m], shape (3,).
+        inertia_cg: rotational inertia about CG in F_i axes [kg m^2], shape (3, 3).
+        added_mass_cg: added mass -diag(X_udot, ..., N_rdot) at CG, F_i axes, shape (6, 6) (eq. 2.98).
+        damping_linear: -[X_u, Y_v, Z_w, K_p, M_q, N_r] at CG [N s/m, N m s/rad], shape (6,) (eq. 2.117).
+        damping_quadratic: -[X_u|u|, ...] at CG, multiplied by |V_cg,r| elementwise, shape (6,) (eq. 2.118).
+    """
+
+    name: str
+    mass: float
+    volume: float
+    r_cg: np.ndarray
+    r_cb: np.ndarray
+    inertia_cg: np.ndarray
+    added_mass_cg: np.ndarray
+    damping_linear: np.ndarray
+    damping_quadratic: np.ndarray
+
+
+BODY_KEYS = {
+    "name",
+    "box",
+    "length",
+    "axis",
+    "radius",
+    "volume",
+    "mass",
+    "r_cg",
+    "r_cb",
+    "inertia_cg_diag",
+    "inertia_cg",
+    "damping_linear",
+    "damping_quadratic",
+    "added_mass_fraction",
+    "added_mass",
+}
+
+
+def _body_inertia(f: Fields, mass: float) -> np.ndarray:
+    """Rotational inertia about CG: given explicitly, or from a solid box or cylinder shape."""
+    if f.has("inertia_cg"):
+        value = f.table["inertia_cg"]
+        if not (isinstance(value, list) and len(value) == 3 and all(isinstance(r, list) for r in value)):
+            raise f.fail("inertia_cg", "expected a 3x3 list of lists")
+        rows = Fields({f"row{k}": r for k, r in enumerate(value)}, f._name("inertia_cg"))
+        inertia = np.array([rows.vector(f"row{k}", 3) for k in range(3)])
+    elif f.has("inertia_cg_diag"):
+        inertia = np.diag(f.vector("inertia_cg_diag", 3, minimum=0.0))
+    elif f.has("box"):
+        x, y, z = f.vector("box", 3, minimum=0.0)
+        inertia = mass / 12.0 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+    elif f.has("length"):
+        length = f.number("length", minimum=0.0)
+        radius = f.number("radius", DEFAULT_LINK_RADIUS, minimum=0.0)
+        axial = mass * radius**2 / 2.0
+        transverse = mass * (3.0 * radius**2 + length**2) / 12.0
+        axis = "xyz".index(f.string("axis", "x", ("x", "y", "z")))
+        diag = np.full(3, transverse)
+        diag[axis] = axial
+        inertia = np.diag(diag)
+    else:
+        raise f.fail("inertia_cg_diag", "missing: give inertia_cg, inertia_cg_diag, box or length")
+    if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.abs(inertia).max()))):
+        raise f.fail("inertia_cg", "expected a symmetric matrix")
+    eig = np.linalg.eigvalsh(inertia)
+    if eig[0] < -1e-12:
+        raise f.fail("inertia_cg", f"expected a positive semi-definite matrix, eigenvalues {eig}")
+    # Triangle inequality of principal moments: physically realisable mass distribution.
+    if eig[0] + eig[1] < eig[2] * (1.0 - 1e-9) - 1e-12:
+        raise f.fail("inertia_cg", f"principal moments {eig} violate I1 + I2 >= I3")
+    return inertia
+
+
+def parse_body(table: Any, index: int) -> BodyParams:
+    """Validate one ``[[body]]`` table (index 0 is the vehicle) and derive its inertias."""
+    f = Fields(table, f"body[{index}]")
+    name = f.string("name")
+    f = Fields(table, f"body[{index}] ({name})")
+    f.reject_unknown(BODY_KEYS)
+    mass = f.number("mass", minimum=0.0, strict_min=True)
+    volume = f.number("volume", minimum=0.0)
+    inertia = _body_inertia(f, mass)
+    if f.has("added_mass"):
+        added = np.diag(f.vector("added_mass", 6, minimum=0.0))
+    else:
+        frac = f.number("added_mass_fraction", 0.0, minimum=0.0)
+        added = frac * np.diag(np.concatenate([np.full(3, mass), np.diag(inertia)]))
+    return BodyParams(
+        name=name,
+        mass=mass,
+        volume=volume,
+        r_cg=f.vector("r_cg", 3),
+        r_cb=f.vector("r_cb", 3),
+        inertia_cg=inertia,
+        added_mass_cg=added,
+        damping_linear=f.vector("damping_linear", 6, minimum=0.0),
+        damping_quadratic=f.vector("damping_quadratic", 6, minimum=0.0),
+    )

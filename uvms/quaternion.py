@@ -1,0 +1,153 @@
+"""Unit quaternions, scalar first: Q = [eta, eps1, eps2, eps3] (thesis section 2.1.2, eqs. 2.2-2.12).
+
+This module is also the one place where the thesis' scalar-first order meets pinocchio's
+(x, y, z, w) order: :func:`xi_to_pin` and :func:`pin_to_xi` are the only conversions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def rotation(Q: np.ndarray, out: np.ndarray) -> None:
+    """Rotation matrix R(Q) of a (not necessarily normalised) quaternion, written into ``out``.
+
+    R = I + 2 eta eps^ + 2 eps^ eps^ for the normalised Q (Fossen 2011, eq. 2.72), so that
+    v^0 = R_0b v^b when Q = Q_0b.
+
+    Args:
+        Q: quaternion [eta, eps1, eps2, eps3], shape (4,).
+        out: destination, shape (3, 3).
+    """
+    n = np.sqrt(Q[0] * Q[0] + Q[1] * Q[1] + Q[2] * Q[2] + Q[3] * Q[3])
+    w = Q[0] / n
+    x = Q[1] / n
+    y = Q[2] / n
+    z = Q[3] / n
+    out[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[0, 1] = 2.0 * (x * y - w * z)
+    out[0, 2] = 2.0 * (x * z + w * y)
+    out[1, 0] = 2.0 * (x * y + w * z)
+    out[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    out[1, 2] = 2.0 * (y * z - w * x)
+    out[2, 0] = 2.0 * (x * z - w * y)
+    out[2, 1] = 2.0 * (y * z + w * x)
+    out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+def rotation_matrix(Q: np.ndarray) -> np.ndarray:
+    """R(Q) as a new (3, 3) array; see :func:`rotation`."""
+    out = np.empty((3, 3))
+    rotation(np.asarray(Q, dtype=float), out)
+    return out
+
+
+def T_Q(Q: np.ndarray) -> np.ndarray:
+    """T_Q(Q) of eq. 2.11, shape (4, 3): Q_dot = T_Q(Q) omega with omega the body angular velocity."""
+    eta, e1, e2, e3 = Q
+    return 0.5 * np.array(
+        [
+            [-e1, -e2, -e3],
+            [eta, -e3, e2],
+            [e3, eta, -e1],
+            [-e2, e1, eta],
+        ]
+    )
+
+
+def product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of two scalar-first quaternions, so that R(a * b) = R(a) R(b)."""
+    a0, av = a[0], np.asarray(a[1:])
+    b0, bv = b[0], np.asarray(b[1:])
+    return np.concatenate([[a0 * b0 - av @ bv], a0 * bv + b0 * av + np.cross(av, bv)])
+
+
+def conjugate(Q: np.ndarray) -> np.ndarray:
+    """Q_bar = [eta, -eps] (eq. 2.5)."""
+    return np.array([Q[0], -Q[1], -Q[2], -Q[3]])
+
+
+def error(Q_d: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Error quaternion Q~ = Q_bar_d * Q of eq. 2.6-2.7, scalar first.
+
+    Eq. 2.7 expands the product as [eta eta_d + eps^T eps_d, eta eps_d - eta_d eps + eps_d^ eps],
+    which is the vector part of Q_bar * Q_d, i.e. the conjugate of Q_bar_d * Q. We return
+    Q_bar_d * Q (rotation from the desired to the actual frame), whose vector part has the
+    opposite sign to the printed expression; controllers that use the printed convention
+    negate it (see the sliding-mode controller).
+    """
+    return product(conjugate(Q_d), Q)
+
+
+def from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (eta >= 0) of a rotation matrix (Shepperd's method, numerically robust)."""
+    m = np.asarray(R, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    cand = np.array([tr, m[0, 0], m[1, 1], m[2, 2]])
+    k = int(np.argmax(cand))
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        Q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+    elif k == 1:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        Q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+    elif k == 2:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        Q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        Q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+    Q /= np.linalg.norm(Q)
+    return Q if Q[0] >= 0.0 else -Q
+
+
+def from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Quaternion of the roll-pitch-yaw angles Theta (z-y-x convention, R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def to_rpy(R: np.ndarray) -> np.ndarray:
+    """Roll-pitch-yaw angles [phi, theta, psi] of a rotation matrix (inverse of :func:`from_rpy`)."""
+    return np.array(
+        [
+            np.arctan2(R[2, 1], R[2, 2]),
+            -np.arcsin(np.clip(R[2, 0], -1.0, 1.0)),
+            np.arctan2(R[1, 0], R[0, 0]),
+        ]
+    )
+
+
+def xi_to_pin(xi: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Write the thesis configuration xi into pinocchio's free-flyer order (quaternion xyzw).
+
+    Args:
+        xi: [p_0b (3), eta, eps1, eps2, eps3, q (n)], shape (7 + n,).
+        out: destination, same shape; returned for convenience.
+    """
+    out[0:3] = xi[0:3]
+    out[3:6] = xi[4:7]
+    out[6] = xi[3]
+    out[7:] = xi[7:]
+    return out
+
+
+def pin_to_xi(q_pin: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`xi_to_pin`: pinocchio configuration to the thesis' xi (new array)."""
+    xi = np.empty_like(q_pin)
+    xi[0:3] = q_pin[0:3]
+    xi[3] = q_pin[6]
+    xi[4:7] = q_pin[3:6]
+    xi[7:] = q_pin[7:]
+    return xi
