@@ -16,6 +16,7 @@ from types import ModuleType
 
 import numpy as np
 
+from uvms import workspace_bench
 from uvms.integrator import integrate
 from uvms.model import Model, load_model
 
@@ -92,13 +93,10 @@ def dynamics_lines(model: Model) -> list[str]:
 def main(sections: list[str] | None = None) -> int:
     """Print every benchmark section (or the named ones) and return 0."""
     model = load_model()
-    available: dict[str, Callable[[], list[str]]] = {"dynamics": lambda: dynamics_lines(model)}
-    try:
-        from uvms import workspace_bench
-    except ImportError:
-        pass
-    else:
-        available["workspace"] = workspace_bench.bench_lines
+    available: dict[str, Callable[[], list[str]]] = {
+        "dynamics": lambda: dynamics_lines(model),
+        "workspace": workspace_bench.bench_lines,
+    }
     for name in sections or list(available):
         print(f"== {name} ==", flush=True)
         for line in available[name]():

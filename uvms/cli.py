@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from uvms.errors import UVMSError
+from uvms.workspace_cli import add_workspace_parser
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -59,12 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="print speed figures and ratios against baselines")
     bench.add_argument("section", nargs="*", help="sections to run (default: all)")
     bench.set_defaults(func=_bench)
-    try:
-        from uvms.workspace_cli import add_workspace_parser
-    except ImportError:
-        pass
-    else:
-        add_workspace_parser(sub)
+    add_workspace_parser(sub)
     return parser
 
 

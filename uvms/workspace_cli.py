@@ -1,0 +1,87 @@
+"""``uvms workspace build``: generate W_s for the arm of a model TOML and save it (thesis 3.2.2.2).
+
+Wire it into the main parser with :func:`add_workspace_parser`; the handler returns the exit
+status (0 on success, 1 when the model or the workspace is rejected, with the reason on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from uvms.errors import UVMSError
+from uvms.workspace import Workspace, shipped_workspace
+from uvms.workspace_generation import (
+    DexterityOptions,
+    DHArm,
+    VehicleBox,
+    compare_workspaces,
+    generate_dexterous_workspace,
+    thesis_workspace,
+)
+
+
+def add_workspace_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``workspace build`` to an argparse sub-parser set; returns the ``workspace`` parser."""
+    ws = subparsers.add_parser("workspace", help="build and inspect the dexterous workspace W_s")
+    sub = ws.add_subparsers(dest="workspace_command", required=True)
+    build = sub.add_parser("build", help="generate W_s for the model's arm and save it (mesh + JSON sidecar)")
+    defaults = DexterityOptions()
+    build.add_argument("--model", type=Path, default=None, help="model TOML (default: the reference model)")
+    build.add_argument(
+        "--out", type=Path, default=Path("workspace.ply"), help="output mesh (default: %(default)s)"
+    )
+    build.add_argument("--recipe", choices=("dexterous", "thesis"), default="dexterous")
+    build.add_argument("--samples", type=int, default=defaults.n_samples, help="joint samples (dexterous)")
+    build.add_argument("--voxel", type=float, default=defaults.voxel, help="voxel side [m] (dexterous)")
+    build.add_argument("--min-coverage", type=float, default=defaults.min_coverage)
+    build.add_argument("--min-conditioning", type=float, default=defaults.min_conditioning)
+    build.add_argument("--joint-margin", type=float, default=defaults.joint_margin, help="[rad]")
+    build.add_argument("--seed", type=int, default=defaults.seed)
+    build.add_argument(
+        "--compare-reference",
+        action="store_true",
+        help="print volume and Hausdorff distance against the shipped thesis mesh",
+    )
+    build.set_defaults(func=run_build)
+    return ws
+
+
+def run_build(args: argparse.Namespace) -> int:
+    """Handler of ``uvms workspace build``."""
+    from uvms.model import load_model
+
+    try:
+        model = load_model(args.model)
+        arm = DHArm.from_model(model)
+        events = model.raw.get("control", {}).get("vehicle_events", {})
+        t0 = time.perf_counter()
+        ws: Workspace
+        if args.recipe == "thesis":
+            ws = thesis_workspace(
+                arm, events.get("ws_center", (1.35, 0.0, -0.2)), events.get("wi_radius", 0.13)
+            )
+        else:
+            options = DexterityOptions(
+                n_samples=args.samples,
+                seed=args.seed,
+                voxel=args.voxel,
+                joint_margin=args.joint_margin,
+                min_conditioning=args.min_conditioning,
+                min_coverage=args.min_coverage,
+                vehicle=VehicleBox.from_model(model),
+            )
+            ws = generate_dexterous_workspace(arm, options).workspace
+        elapsed = time.perf_counter() - t0
+        path = ws.save(args.out)
+        print(f"{args.recipe} W_s for {model.name}: {ws} built in {elapsed:.1f} s")
+        print(f"saved {path} and {path.name}.json")
+        if args.compare_reference:
+            for line in compare_workspaces(ws, shipped_workspace("thesis")).lines("built", "thesis"):
+                print(line)
+    except UVMSError as exc:
+        print(f"uvms workspace build: {exc}", file=sys.stderr)
+        return 1
+    return 0
