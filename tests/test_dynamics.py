@@ -27,10 +27,7 @@ def states(model):
 
 def test_forward_dynamics_matches_thesis_sums(model, states):
     for xi, zeta, tau, vc in states:
-        assert (
-            rel(model.forward_dynamics(xi, zeta, tau, vc), ts.forward_dynamics(model, xi, zeta, tau, vc))
-            < 1e-8
-        )
+        assert rel(model.forward_dynamics(xi, zeta, tau, vc), ts.forward_dynamics(model, xi, zeta, tau, vc)) < 1e-8
 
 
 def test_mass_matrix_and_restoring_forces_match_thesis_sums(model, states):

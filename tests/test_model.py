@@ -27,14 +27,10 @@ def test_reference_inertias_follow_the_shape_formulas(model, reference_raw):
     expected = [m / 12 * (y * y + z * z), m / 12 * (x * x + z * z), m / 12 * (x * x + y * y)]
     assert np.allclose(np.diag(boxed.inertia_cg), expected, rtol=1e-14)
     link2 = model.bodies[2]  # cylinder r = 0.1 along x, L = 1.0, m = 99.5
-    assert np.allclose(
-        np.diag(link2.inertia_cg), [99.5 * 0.01 / 2, 99.5 * (0.03 + 1.0) / 12, 99.5 * (0.03 + 1.0) / 12]
-    )
+    assert np.allclose(np.diag(link2.inertia_cg), [99.5 * 0.01 / 2, 99.5 * (0.03 + 1.0) / 12, 99.5 * (0.03 + 1.0) / 12])
     link6 = model.bodies[6]  # along z
     assert np.isclose(link6.inertia_cg[2, 2], 24.875 * 0.01 / 2)
-    assert np.allclose(
-        np.diag(vehicle.added_mass_cg), 0.3 * np.concatenate([[m] * 3, np.diag(vehicle.inertia_cg)])
-    )
+    assert np.allclose(np.diag(vehicle.added_mass_cg), 0.3 * np.concatenate([[m] * 3, np.diag(vehicle.inertia_cg)]))
 
 
 def test_model_is_immutable(model):

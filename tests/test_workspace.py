@@ -343,15 +343,11 @@ def test_cli_builds_the_thesis_recipe(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     add_workspace_parser(parser.add_subparsers(dest="command"))
     out = tmp_path / "thesis.ply"
-    args = parser.parse_args(
-        ["workspace", "build", "--recipe", "thesis", "--out", str(out), "--compare-reference"]
-    )
+    args = parser.parse_args(["workspace", "build", "--recipe", "thesis", "--out", str(out), "--compare-reference"])
     assert args.func(args) == 0
     text = capsys.readouterr().out
     assert "Hausdorff" in text and "volume" in text
-    assert Workspace.load(out).volume == pytest.approx(
-        thesis_workspace(DHArm.from_model(load_model())).volume
-    )
+    assert Workspace.load(out).volume == pytest.approx(thesis_workspace(DHArm.from_model(load_model())).volume)
     bad = parser.parse_args(["workspace", "build", "--model", str(tmp_path / "nope.toml"), "--out", str(out)])
     assert bad.func(bad) == 1
 

@@ -5,8 +5,13 @@ pinocchio with compiled hydrodynamics, the integrator, and (in their own modules
 controllers, the workspace and the scenario runner. It never imports the web stack.
 """
 
-from uvms.dynamics.total import DynamicsTerms
-from uvms.errors import (
+from uvms import _numba_cache
+
+_numba_cache.configure()
+
+from uvms.control.config import ControlConfig  # noqa: E402
+from uvms.dynamics.total import DynamicsTerms  # noqa: E402
+from uvms.errors import (  # noqa: E402
     CommandError,
     ConfigError,
     ModelError,
@@ -14,19 +19,30 @@ from uvms.errors import (
     UVMSError,
     WorkspaceError,
 )
-from uvms.integrator import integrate
-from uvms.model import Data, Model, load_model
+from uvms.integrator import integrate  # noqa: E402
+from uvms.model import Data, Model, load_model  # noqa: E402
+from uvms.simulation import Simulation, Telemetry  # noqa: E402
+from uvms.workspace import Workspace, shipped_workspace  # noqa: E402
+from uvms.workspace_generation import DHArm, generate_dexterous_workspace, thesis_workspace  # noqa: E402
 
 __all__ = [
     "CommandError",
     "ConfigError",
+    "ControlConfig",
+    "DHArm",
     "Data",
     "DynamicsTerms",
     "Model",
     "ModelError",
+    "Simulation",
     "SimulationDiverged",
+    "Telemetry",
     "UVMSError",
+    "Workspace",
     "WorkspaceError",
+    "generate_dexterous_workspace",
     "integrate",
     "load_model",
+    "shipped_workspace",
+    "thesis_workspace",
 ]

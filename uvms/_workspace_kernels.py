@@ -562,9 +562,7 @@ def _triangles_intersect(V: np.ndarray, F: np.ndarray, t: int, u: int) -> bool:
         # Non-coplanar triangles with a common vertex meet along a segment from it; its other end
         # is on the edge opposite the shared vertex in one of them.
         for first, second in ((t, u), (u, t)):
-            opp = [
-                F[first, m] for m in range(3) if F[first, m] not in (F[second, 0], F[second, 1], F[second, 2])
-            ]
+            opp = [F[first, m] for m in range(3) if F[first, m] not in (F[second, 0], F[second, 1], F[second, 2])]
             if _segment_crosses_triangle(V, opp[0], opp[1], F[second, 0], F[second, 1], F[second, 2]):
                 return True
         return False

@@ -71,9 +71,7 @@ def dynamics_lines(model: Model) -> list[str]:
     if naive is None:
         lines.append("naive transcription: tests/thesis_sums.py not found (run from a repository checkout)")
     else:
-        t_naive = per_call_us(
-            lambda: naive.forward_dynamics(model, xi, zeta, tau, vc), min_time=1.0, repeat=3
-        )
+        t_naive = per_call_us(lambda: naive.forward_dynamics(model, xi, zeta, tau, vc), min_time=1.0, repeat=3)
         lines.append(
             f"forward_dynamics, naive thesis sums (12x12 numpy):  {t_naive:8.1f} us/call  "
             f"(ours is {t_naive / ours:.0f}x faster, goal >= 50x)"
@@ -96,9 +94,33 @@ def main(sections: list[str] | None = None) -> int:
     available: dict[str, Callable[[], list[str]]] = {
         "dynamics": lambda: dynamics_lines(model),
         "workspace": workspace_bench.bench_lines,
+        "closed_loop": lambda: closed_loop_lines(model),
     }
     for name in sections or list(available):
         print(f"== {name} ==", flush=True)
         for line in available[name]():
             print(line, flush=True)
     return 0
+
+
+def closed_loop_lines(model: Model) -> list[str]:
+    """One full control period (kinematic control + events + SMC + plant) at 8 ms and 2 ms."""
+    from dataclasses import replace
+
+    from uvms.control.config import ControlConfig
+    from uvms.simulation import Simulation
+
+    lines = []
+    base = ControlConfig.from_table(model.raw)
+    for dt in (0.008, 0.002):
+        sim = Simulation(model, replace(base, dt=dt))
+        twist = np.array([0.05, 0.02, 0.0, 0.0, 0.0, 0.05])
+        for _ in range(round(1.0 / dt)):
+            sim.step(twist)
+        t = per_call_us(partial(sim.step, twist), min_time=1.0)
+        goal = 50 if dt == 0.008 else 10
+        lines.append(
+            f"closed loop, one control period dt = {dt * 1e3:.0f} ms:          {t:8.1f} us/period  "
+            f"({dt / (t * 1e-6):.0f}x real time, goal >= {goal}x)"
+        )
+    return lines

@@ -54,19 +54,14 @@ def body_jacobians(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
     pin.computeJointJacobians(model.pin_model, data.pin_data, q)
     pin.updateFramePlacements(model.pin_model, data.pin_data)
     return np.stack(
-        [
-            pin.getFrameJacobian(model.pin_model, data.pin_data, f, pin.ReferenceFrame.LOCAL)
-            for f in model.frame_ids
-        ]
+        [pin.getFrameJacobian(model.pin_model, data.pin_data, f, pin.ReferenceFrame.LOCAL) for f in model.frame_ids]
     )
 
 
 def ee_jacobian(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
     """J_e0 of eqs. 2.49-2.50, shape (6, 12): the end effector body twist V_0e = J_e0 zeta."""
     q = xi_to_pin(xi, data.q_pin)
-    return pin.computeFrameJacobian(
-        model.pin_model, data.pin_data, q, model.ee_frame_id, pin.ReferenceFrame.LOCAL
-    )
+    return pin.computeFrameJacobian(model.pin_model, data.pin_data, q, model.ee_frame_id, pin.ReferenceFrame.LOCAL)
 
 
 def analytic_jacobian(xi: np.ndarray) -> np.ndarray:

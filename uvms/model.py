@@ -63,6 +63,9 @@ class Data:
     M_A: np.ndarray = field(default_factory=lambda: np.zeros((NV, NV)))
     b: np.ndarray = field(default_factory=lambda: np.zeros(NV))
     zeros: np.ndarray = field(default_factory=lambda: np.zeros(NV))
+    terms: tuple[np.ndarray, ...] = field(
+        default_factory=lambda: (np.zeros((NV, NV)), np.zeros((NV, NV)), np.zeros((NV, NV)), np.zeros(NV), np.zeros(NV))
+    )
 
 
 class Model:
@@ -119,9 +122,7 @@ class Model:
         if not isinstance(bodies, list) or not bodies:
             raise ModelError(f"body: missing [[body]] tables (expected {N_BODIES}: the vehicle and 6 links)")
         if len(bodies) != N_BODIES:
-            raise ModelError(
-                f"body: expected {N_BODIES} [[body]] tables (the vehicle and 6 links), got {len(bodies)}"
-            )
+            raise ModelError(f"body: expected {N_BODIES} [[body]] tables (the vehicle and 6 links), got {len(bodies)}")
         self.bodies: tuple[BodyParams, ...] = tuple(parse_body(b, i) for i, b in enumerate(bodies))
 
         init = top.sub("initial_state", required=False)
@@ -177,9 +178,7 @@ class Model:
         frame_ids = []
         vehicle = self.bodies[0]
         jid = m.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "vehicle")
-        m.appendBodyToJoint(
-            jid, pin.Inertia(vehicle.mass, vehicle.r_cg, vehicle.inertia_cg), pin.SE3.Identity()
-        )
+        m.appendBodyToJoint(jid, pin.Inertia(vehicle.mass, vehicle.r_cg, vehicle.inertia_cg), pin.SE3.Identity())
         frame_ids.append(m.addFrame(pin.Frame("F_b", jid, pin.SE3.Identity(), pin.FrameType.OP_FRAME)))
         placement = pin.SE3.Identity()
         big = np.full(1, 1e6)
@@ -294,9 +293,7 @@ class Model:
         return f"Model({self.name!r}, source={self.source!r})"
 
 
-def _mass_and_unit_damping(
-    model: Model, body_array: np.ndarray, xi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _mass_and_unit_damping(model: Model, body_array: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """M and D of eq. 2.122 at rest with the damping coefficients of ``body_array`` and |V| = 1."""
     from uvms.dynamics import bodies
 

@@ -79,9 +79,7 @@ class Fields:
         unknown = sorted(set(self.table) - allowed)
         if unknown:
             where = self.path or "file"
-            raise self.error(
-                f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
-            )
+            raise self.error(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
 
     def number(
         self,

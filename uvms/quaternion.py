@@ -59,9 +59,16 @@ def T_Q(Q: np.ndarray) -> np.ndarray:
 
 def product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b of two scalar-first quaternions, so that R(a * b) = R(a) R(b)."""
-    a0, av = a[0], np.asarray(a[1:])
-    b0, bv = b[0], np.asarray(b[1:])
-    return np.concatenate([[a0 * b0 - av @ bv], a0 * bv + b0 * av + np.cross(av, bv)])
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return np.array(
+        [
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        ]
+    )
 
 
 def conjugate(Q: np.ndarray) -> np.ndarray:
@@ -81,25 +88,31 @@ def error(Q_d: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return product(conjugate(Q_d), Q)
 
 
-def from_rotation(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (eta >= 0) of a rotation matrix (Shepperd's method, numerically robust)."""
-    m = np.asarray(R, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    cand = np.array([tr, m[0, 0], m[1, 1], m[2, 2]])
-    k = int(np.argmax(cand))
-    if k == 0:
+@njit(cache=True)
+def quaternion_of(R: np.ndarray, Q: np.ndarray) -> None:
+    """Unit quaternion of a rotation matrix into ``Q`` (Shepperd's method, numerically robust; either sign)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > max(R[0, 0], R[1, 1], R[2, 2]):
         s = 2.0 * np.sqrt(1.0 + tr)
-        Q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        Q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        Q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+        Q[0], Q[1], Q[2], Q[3] = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        Q[0], Q[1], Q[2], Q[3] = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] >= R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        Q[0], Q[1], Q[2], Q[3] = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
     else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        Q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
-    Q /= np.linalg.norm(Q)
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        Q[0], Q[1], Q[2], Q[3] = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    n = np.sqrt(Q[0] ** 2 + Q[1] ** 2 + Q[2] ** 2 + Q[3] ** 2)
+    for k in range(4):
+        Q[k] /= n
+
+
+def from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (eta >= 0) of a rotation matrix, scalar first."""
+    Q = np.empty(4)
+    quaternion_of(np.ascontiguousarray(R, dtype=float), Q)
     return Q if Q[0] >= 0.0 else -Q
 
 

@@ -64,9 +64,7 @@ class ShippedMesh:
 
 
 SHIPPED: dict[str, ShippedMesh] = {
-    "thesis": ShippedMesh(
-        "ws_reference_736.ply", (1.35, 0.0, -0.2), 0.13, "the thesis' W_s (736 triangles, F_b)"
-    ),
+    "thesis": ShippedMesh("ws_reference_736.ply", (1.35, 0.0, -0.2), 0.13, "the thesis' W_s (736 triangles, F_b)"),
     "reference_arm": ShippedMesh(
         "workspace/reference_arm_dexterous.ply",
         None,
@@ -139,8 +137,7 @@ def validate_mesh(mesh: trimesh.Trimesh) -> None:
         )
     if not mesh.is_winding_consistent:
         raise WorkspaceError(
-            "mesh check 'consistent winding' failed: neighbouring faces traverse a shared edge in the "
-            "same direction"
+            "mesh check 'consistent winding' failed: neighbouring faces traverse a shared edge in the same direction"
         )
     pieces = trimesh.graph.connected_components(mesh.face_adjacency, nodes=np.arange(len(F)))
     if len(pieces) != 1:
@@ -180,9 +177,7 @@ def _as_points(P: Any, what: str) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 3:
         raise WorkspaceError(f"{what}: expected shape (N, 3), got {a.shape}")
     if not np.isfinite(a).all():
-        raise WorkspaceError(
-            f"{what}: expected finite coordinates (row {int(np.argmin(np.isfinite(a).all(1)))})"
-        )
+        raise WorkspaceError(f"{what}: expected finite coordinates (row {int(np.argmin(np.isfinite(a).all(1)))})")
     return a
 
 

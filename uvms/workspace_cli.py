@@ -30,9 +30,7 @@ def add_workspace_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
     build = sub.add_parser("build", help="generate W_s for the model's arm and save it (mesh + JSON sidecar)")
     defaults = DexterityOptions()
     build.add_argument("--model", type=Path, default=None, help="model TOML (default: the reference model)")
-    build.add_argument(
-        "--out", type=Path, default=Path("workspace.ply"), help="output mesh (default: %(default)s)"
-    )
+    build.add_argument("--out", type=Path, default=Path("workspace.ply"), help="output mesh (default: %(default)s)")
     build.add_argument("--recipe", choices=("dexterous", "thesis"), default="dexterous")
     build.add_argument("--samples", type=int, default=defaults.n_samples, help="joint samples (dexterous)")
     build.add_argument("--voxel", type=float, default=defaults.voxel, help="voxel side [m] (dexterous)")
@@ -60,9 +58,7 @@ def run_build(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         ws: Workspace
         if args.recipe == "thesis":
-            ws = thesis_workspace(
-                arm, events.get("ws_center", (1.35, 0.0, -0.2)), events.get("wi_radius", 0.13)
-            )
+            ws = thesis_workspace(arm, events.get("ws_center", (1.35, 0.0, -0.2)), events.get("wi_radius", 0.13))
         else:
             options = DexterityOptions(
                 n_samples=args.samples,

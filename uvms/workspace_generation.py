@@ -344,8 +344,7 @@ def generate_dexterous_workspace(
     labels, count = ndimage.label(mask)
     if count == 0:
         raise WorkspaceError(
-            "workspace generation: no voxel is dexterous: lower min_coverage or min_conditioning, or "
-            "raise n_samples"
+            "workspace generation: no voxel is dexterous: lower min_coverage or min_conditioning, or raise n_samples"
         )
     sizes = np.bincount(labels.ravel())[1:]
     mask = labels == 1 + int(np.argmax(sizes))
@@ -409,9 +408,7 @@ def thesis_workspace(
     """
     arm_pts, disc = thesis_recipe_points(arm, sweep_deg, step, disc_x)
     if (arm_pts[:, 0] <= disc_x).any():
-        raise WorkspaceError(
-            f"thesis recipe: arm samples reach x <= disc_x = {disc_x} m, the disc is not a face"
-        )
+        raise WorkspaceError(f"thesis recipe: arm samples reach x <= disc_x = {disc_x} m, the disc is not a face")
     pts = np.vstack([arm_pts, disc])
     hull = ConvexHull(pts)
     on_disc = np.isin(hull.simplices, np.arange(len(arm_pts), len(pts))).all(axis=1)

@@ -27,7 +27,7 @@ from uvms.quaternion import rotation
 BODY_COLUMNS = 20
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     """out[:ncol] += J[:, :ncol]^T x for one body's Jacobian J (6, 12)."""
     for c in range(ncol):
@@ -37,10 +37,8 @@ def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
         out[c] += s
 
 
-@njit(cache=True)
-def _add_JtAB(
-    J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.ndarray, out: np.ndarray
-) -> None:
+@njit(cache=True, inline="always")
+def _add_JtAB(J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A B for a body Jacobian J (6, 12), A (6, 6), B (6, 12); AB is scratch."""
     for r in range(6):
         for c in range(ncol):
@@ -56,7 +54,7 @@ def _add_JtAB(
             out[a, c] += s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A J for a symmetric A (6, 6); AJ (6, 12) is scratch."""
     for r in range(6):
@@ -75,7 +73,7 @@ def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.n
                 out[c, a] += s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -84,7 +82,7 @@ def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         out[r] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -112,7 +110,7 @@ def _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c):
     a_c[2] = w[0] * vcb[1] - w[1] * vcb[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
     """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
     for r in range(3):
@@ -222,7 +220,7 @@ def bias(
     return w_max
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rigid_body_force(
     Ji: np.ndarray,
     Jdi: np.ndarray,

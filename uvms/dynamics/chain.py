@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms.quaternion import rotation
+
 N_JOINTS = 6
 N_BODIES = 7
 NV = 12
@@ -107,7 +109,7 @@ def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, J: np.ndarray) -> None:
                 J[i, 3 + r, col] = R_b[i, 0, r] * zx + R_b[i, 1, r] * zy + R_b[i, 2, r] * zz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def motion_cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Motion cross product ad_a b = [w_a x v_b + v_a x w_b; w_a x w_b] of twists [v; w], shape (6,)."""
     out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]
@@ -143,3 +145,21 @@ def jacobian_derivatives(J: np.ndarray, qd: np.ndarray, Jd: np.ndarray) -> None:
             if c >= 6:
                 for r in range(6):
                     W[r] += qd[c - 6] * col[r]
+
+
+@njit(cache=True)
+def ee_poses(dh: np.ndarray, xi: np.ndarray, g_be: np.ndarray, g_0e: np.ndarray) -> None:
+    """The end effector pose in F_b (g_be) and in F_0 (g_0e = g_0b g_be) at xi, both (4, 4)."""
+    R_b = np.empty((7, 3, 3))
+    p_b = np.empty((7, 3))
+    poses(dh, xi[7:13], R_b, p_b)
+    R_0b = np.empty((3, 3))
+    rotation(xi[3:7], R_0b)
+    g_be[:, :] = 0.0
+    g_0e[:, :] = 0.0
+    g_be[3, 3] = 1.0
+    g_0e[3, 3] = 1.0
+    g_be[0:3, 0:3] = R_b[6]
+    g_be[0:3, 3] = p_b[6]
+    g_0e[0:3, 0:3] = R_0b @ R_b[6]
+    g_0e[0:3, 3] = xi[0:3] + R_0b @ p_b[6]

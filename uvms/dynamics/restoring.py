@@ -19,7 +19,7 @@ from numba import njit
 from uvms.dynamics.damping import wrench_at_origin
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def wrench(
     up: np.ndarray,
     mass: float,

@@ -26,12 +26,10 @@ def coriolis_force(model: Model, data: Data, q_pin: np.ndarray, zeta: np.ndarray
 
 
 def coriolis_matrix(model: Model, data: Data, q_pin: np.ndarray, zeta: np.ndarray) -> np.ndarray:
-    """A C_RB(q, zeta) with M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93), shape (12, 12)."""
-    return pin.computeCoriolisMatrix(model.pin_model, data.pin_data, q_pin, zeta).copy()
+    """A C_RB(q, zeta) with M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93), (12, 12); a view into pinocchio's data."""
+    return pin.computeCoriolisMatrix(model.pin_model, data.pin_data, q_pin, zeta)
 
 
-def inverse_dynamics(
-    model: Model, data: Data, q_pin: np.ndarray, zeta: np.ndarray, zeta_dot: np.ndarray
-) -> np.ndarray:
+def inverse_dynamics(model: Model, data: Data, q_pin: np.ndarray, zeta: np.ndarray, zeta_dot: np.ndarray) -> np.ndarray:
     """M_RB zeta_dot + C_RB(zeta) zeta (RNEA), shape (12,)."""
     return pin.rnea(model.pin_model, data.pin_data, q_pin, zeta, zeta_dot)

@@ -121,20 +121,25 @@ def restoring_forces(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
     return dynamics_terms(model, data, xi, data.zeros, np.zeros(3)).N
 
 
-def dynamics_terms(
+def term_parts(
     model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, current: np.ndarray
-) -> DynamicsTerms:
-    """All terms of eq. 2.126 at (xi, zeta) in current v_c, as new arrays."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(M_RB, C_RB, M_A, C_A, D, N, Xi) at (xi, zeta) in current v_c.
+
+    The arrays are ``data``'s buffers, overwritten by the next call.
+    """
     q = xi_to_pin(xi, data.q_pin)
     M_RB = rigid.mass_matrix(model, data, q)
     C_RB = rigid.coriolis_matrix(model, data, q, zeta)
-    M_A = np.empty((12, 12))
-    C_A = np.empty((12, 12))
-    D = np.empty((12, 12))
-    N = np.empty(12)
-    Xi = np.empty(12)
+    M_A, C_A, D, N, Xi = data.terms
     bodies.terms(
         model.dh, model.body_array, model.added_mass_origin, model.env,
         xi, zeta, current, M_A, C_A, D, N, Xi,
     )  # fmt: skip
-    return DynamicsTerms(M=M_RB + M_A, C=C_RB + C_A, D=D, N=N, Xi=Xi)
+    return M_RB, C_RB, M_A, C_A, D, N, Xi
+
+
+def dynamics_terms(model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, current: np.ndarray) -> DynamicsTerms:
+    """All terms of eq. 2.126 at (xi, zeta) in current v_c, as new arrays."""
+    M_RB, C_RB, M_A, C_A, D, N, Xi = term_parts(model, data, xi, zeta, current)
+    return DynamicsTerms(M=M_RB + M_A, C=C_RB + C_A, D=D.copy(), N=N.copy(), Xi=Xi.copy())

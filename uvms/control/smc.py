@@ -1,0 +1,199 @@
+"""Sliding-mode controller in the configuration space of xi (thesis section 3.1, eqs. 3.1-3.34).
+
+    s = zeta - zeta_s                                                          (3.1)
+    zeta_s = [v_d^b + lambda R(Q_d)^T x~; w_d^b + 2c sign(eta~) eps~; q_dot_d + K_q q~]   (3.22)
+    tau_c = M^ zeta_s_dot + C^ zeta_s + D^ zeta_s + N^ + Xi^ - K_d s - K_s sat(s / epsilon)  (3.28)
+
+Two details differ from the printed text, both for consistency with how xi_d is produced:
+- the references v_d, w_d of zeta_d are body velocities of the *desired* frame (xi_d integrates
+  x_d_dot = R(Q_d) v_d, eq. 3.49), while zeta_s is expressed in the *actual* body frame. Eq. 3.16
+  glosses over this by defining x_d_dot := R(Q) v_d; we rotate the feed-forward with
+  R~^T = R(Q)^T R(Q_d), which is the identity when Q = Q_d and keeps eq. 3.19 exact otherwise;
+- zeta_s_dot is computed analytically from the reference accelerations zeta_d_dot and the error
+  rates (the quaternion error kinematics of eq. 2.12 and the measured velocities), never by
+  differencing a measured signal.
+The attitude error is the one printed in eq. 2.7, eps~ = eta eps_d - eta_d eps + eps_d^ eps,
+i.e. the vector part of Q_bar * Q_d (the rotation from the actual to the desired attitude, seen
+from the actual body frame), with eta~ = eta eta_d + eps^T eps_d; sign(eta~) picks the shorter
+of the two rotations (eq. 3.15), with sign(0) taken as +1 so the gain never vanishes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+from uvms.dynamics import total
+from uvms.quaternion import rotation
+
+if TYPE_CHECKING:
+    from uvms.control.config import SMCConfig
+    from uvms.model import Data, Model
+
+
+@dataclass(frozen=True)
+class SMCOutput:
+    """One evaluation of the controller.
+
+    Attributes:
+        tau: commanded generalised forces after saturation, (12,) [N, N m].
+        tau_raw: before saturation, (12,).
+        saturated: which entries hit the limit, (12,) bool.
+        s: sliding variable zeta - zeta_s, (12,).
+        zeta_s: virtual reference, (12,); zeta_s_dot its rate, (12,).
+        error: [x~ in F_0 (3), eps~ (3), q~ (6)], the e of eq. 3.4.
+        eta_err: eta~, the scalar part of the attitude error.
+    """
+
+    tau: np.ndarray
+    tau_raw: np.ndarray
+    saturated: np.ndarray
+    s: np.ndarray
+    zeta_s: np.ndarray
+    zeta_s_dot: np.ndarray
+    error: np.ndarray
+    eta_err: float
+
+
+def virtual_reference(
+    gains: SMCConfig,
+    xi: np.ndarray,
+    zeta: np.ndarray,
+    xi_d: np.ndarray,
+    zeta_d: np.ndarray,
+    zeta_d_dot: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """zeta_s of eq. 3.22, its time derivative, the error e of eq. 3.4 and eta~.
+
+    Args:
+        gains: lambda, c, K_q.
+        xi: measured configuration (13,).
+        zeta: measured velocity (12,).
+        xi_d: reference configuration (13,).
+        zeta_d: reference velocity (12,); its vehicle part is the body twist of the desired frame.
+        zeta_d_dot: reference acceleration (12,).
+
+    Returns:
+        (zeta_s, zeta_s_dot, e, eta~).
+    """
+    zeta_s, zeta_s_dot, e = np.empty(12), np.empty(12), np.empty(12)
+    eta_err = _virtual_reference(
+        gains.lam, gains.c, gains.Kq, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e
+    )
+    return zeta_s, zeta_s_dot, e, eta_err
+
+
+@njit(cache=True)
+def _virtual_reference(lam, c, Kq, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e):
+    R = np.empty((3, 3))
+    R_d = np.empty((3, 3))
+    rotation(xi[3:7], R)
+    rotation(xi_d[3:7], R_d)
+    R_err = R.T @ R_d  # desired frame seen from the actual one
+    v, w = zeta[0:3], zeta[3:6]
+    v_d, w_d = zeta_d[0:3], zeta_d[3:6]
+    x_err = xi_d[0:3] - xi[0:3]
+    # Q_err = Q_bar * Q_d, its vector part is eps~ of eq. 2.7
+    eta, ex, ey, ez = xi[3], xi[4], xi[5], xi[6]
+    nq = np.sqrt(eta * eta + ex * ex + ey * ey + ez * ez)
+    nd = np.sqrt(xi_d[3] ** 2 + xi_d[4] ** 2 + xi_d[5] ** 2 + xi_d[6] ** 2)
+    eps = np.array([ex, ey, ez]) / nq
+    eta /= nq
+    eta_d = xi_d[3] / nd
+    eps_d = xi_d[4:7] / nd
+    eta_err = eta * eta_d + eps @ eps_d
+    eps_err = eta * eps_d - eta_d * eps - _cross(eps, eps_d)
+    sgn = 1.0 if eta_err >= 0.0 else -1.0
+
+    zeta_s[0:3] = R_err @ v_d + lam * (R_d.T @ x_err)
+    zeta_s[3:6] = R_err @ w_d + 2.0 * c * sgn * eps_err
+    zeta_s[6:12] = zeta_d[6:12] + Kq * (xi_d[7:13] - xi[7:13])
+
+    # rates: R_dot = R w^, R_d_dot = R_d w_d^, so d/dt R_err = -w^ R_err + R_err w_d^
+    R_err_dot = -_hat(w) @ R_err + R_err @ _hat(w_d)
+    x_err_dot = R_d @ v_d - R @ v
+    # eq. 2.12 for Q_err = Q_bar * Q_d: its body rate (in the desired frame) is w_d - R_err^T w
+    w_rel = w_d - R_err.T @ w
+    eps_err_dot = 0.5 * (eta_err * w_rel + _cross(eps_err, w_rel))
+    zeta_s_dot[0:3] = (
+        R_err_dot @ v_d + R_err @ zeta_d_dot[0:3] + lam * (-_hat(w_d) @ (R_d.T @ x_err) + R_d.T @ x_err_dot)
+    )
+    zeta_s_dot[3:6] = R_err_dot @ w_d + R_err @ zeta_d_dot[3:6] + 2.0 * c * sgn * eps_err_dot
+    zeta_s_dot[6:12] = zeta_d_dot[6:12] + Kq * (zeta_d[6:12] - zeta[6:12])
+    e[0:3] = x_err
+    e[3:6] = eps_err
+    e[6:12] = xi_d[7:13] - xi[7:13]
+    return eta_err
+
+
+@njit(cache=True)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+@njit(cache=True)
+def _law(parts, zeta, zeta_s, zeta_s_dot, scale, Kd, Ks, epsilon, tau_limit, tau, tau_raw, saturated, s):
+    """Eq. 3.28 with sat(s / epsilon) and the per-axis limit; scale = factors of M, C, D, N, Xi."""
+    M_RB, C_RB, M_A, C_A, D, N, Xi = parts
+    for r in range(12):
+        s[r] = zeta[r] - zeta_s[r]
+    for r in range(12):
+        acc = scale[3] * N[r] + scale[4] * Xi[r]
+        for c in range(12):
+            acc += scale[0] * (M_RB[r, c] + M_A[r, c]) * zeta_s_dot[c]
+            acc += (scale[1] * (C_RB[r, c] + C_A[r, c]) + scale[2] * D[r, c]) * zeta_s[c]
+        x = s[r] / epsilon
+        x = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+        acc -= Kd[r] * s[r] + Ks[r] * x
+        tau_raw[r] = acc
+        saturated[r] = abs(acc) >= tau_limit
+        tau[r] = min(max(acc, -tau_limit), tau_limit)
+
+
+def control(
+    model: Model,
+    data: Data,
+    gains: SMCConfig,
+    xi: np.ndarray,
+    zeta: np.ndarray,
+    xi_d: np.ndarray,
+    zeta_d: np.ndarray,
+    zeta_d_dot: np.ndarray,
+    current_estimate: np.ndarray,
+) -> SMCOutput:
+    """Control law 3.28 with the model's terms scaled by ``gains.estimate_scale`` as the estimates.
+
+    The estimates are evaluated at the measured state with the controller's current estimate;
+    sat(s / epsilon) replaces sign(s) (boundary layer), and tau is clipped to +-tau_limit.
+    """
+    zeta_s, zeta_s_dot, e, eta_err = virtual_reference(gains, xi, zeta, xi_d, zeta_d, zeta_d_dot)
+    parts = total.term_parts(model, data, xi, zeta, current_estimate)
+    k = gains.estimate_scale
+    scale = np.array([k["M"], k["C"], k["D"], k["N"], k["Xi"]])
+    limit = np.inf if gains.tau_limit is None else gains.tau_limit
+    tau, tau_raw, s = np.empty(12), np.empty(12), np.empty(12)
+    saturated = np.empty(12, dtype=np.bool_)
+    _law(
+        parts,
+        zeta,
+        zeta_s,
+        zeta_s_dot,
+        scale,
+        gains.Kd,
+        gains.Ks,
+        gains.boundary_layer,
+        limit,
+        tau,
+        tau_raw,
+        saturated,
+        s,
+    )
+    return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err)

@@ -1,0 +1,185 @@
+"""Event-based vehicle velocity (thesis section 3.2.2, Algorithms 1 and 2, eqs. 3.51-3.68).
+
+Three decoupled commands make nu_s = nu_lin,c + nu_ang,c + nu_stab,c:
+- Algorithm 1 keeps the end effector inside W_s with the linear velocity, returning it to the
+  ball W_i once it has left W_s (hysteresis flag ``return_to_wi``);
+- Algorithm 2 keeps psi_be, the yaw of the tool axis seen from the vehicle (eqs. 3.58-3.60),
+  inside Psi_s by yawing the vehicle about the end effector (eq. 3.64), returning it to Psi_i
+  (flag ``return_to_psi_i``);
+- eq. 3.65 levels roll and pitch.
+nu_s is saturated (3.66) and smoothed by the reference model nu_d_dot = A^-1 (nu_s' - nu_d):
+eq. 3.67 prints nu_d_dot = A nu_d + nu_s', which with the positive time constants of A is
+unstable; eq. 3.68 has the right form up to its sign, which we fix. Held over a period, the
+model is integrated exactly.
+
+Eq. 3.53 (and line 10 of Algorithm 1) writes the vehicle velocity that makes O_s move with the
+end effector as R_be v_0e - p_bs^ w_0b, from the text's v_0s = v_0b + p_bs^ w_0b. The velocity of
+the vehicle point p_bs is v_0b + w_0b x p_bs = v_0b - p_bs^ w_0b, so the follow velocity is
+R_be v_0e + p_bs^ w_0b, which we use.
+
+The end-effector velocity in Algorithms 1 and 2 is the commanded one (the pilot's twist); the
+vehicle's angular velocity is that of the reference nu_d.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+if TYPE_CHECKING:
+    from uvms.control.config import VehicleEventsConfig
+    from uvms.workspace import Workspace
+
+
+class Mode(StrEnum):
+    """What an event-based command is doing."""
+
+    STILL = "still"
+    FOLLOWING = "following"
+    RETURNING = "returning"
+
+
+LINEAR = (
+    (Mode.STILL, "end effector inside W_i"),
+    (Mode.STILL, "end effector inside W_s"),
+    (Mode.FOLLOWING, "end effector outside W_s and moving away from O_s: the vehicle follows it"),
+    (Mode.RETURNING, "bringing the end effector back to W_i"),
+)
+ANGULAR = (
+    (Mode.STILL, "psi_be inside Psi_i"),
+    (Mode.STILL, "psi_be inside Psi_s"),
+    (Mode.RETURNING, "yawing about the end effector to bring psi_be back to Psi_i"),
+)
+
+
+@dataclass(frozen=True)
+class EventState:
+    """The inspectable state of Algorithms 1 and 2 and of the reference model (3.67).
+
+    Attributes:
+        return_to_wi: Algorithm 1's flag returnToW_i.
+        return_to_psi_i: Algorithm 2's flag returnToPsi_i.
+        linear_case, angular_case: which branch each algorithm took (index into LINEAR/ANGULAR).
+        nu_d: the smoothed vehicle velocity reference, (6,).
+    """
+
+    return_to_wi: bool = False
+    return_to_psi_i: bool = False
+    linear_case: int = 1
+    angular_case: int = 1
+    nu_d: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    @property
+    def linear_mode(self) -> Mode:
+        """Algorithm 1's mode: still, following or returning."""
+        return LINEAR[self.linear_case][0]
+
+    @property
+    def angular_mode(self) -> Mode:
+        """Algorithm 2's mode: still or returning."""
+        return ANGULAR[self.angular_case][0]
+
+    @property
+    def linear_reason(self) -> str:
+        """Why Algorithm 1 is in its mode."""
+        return LINEAR[self.linear_case][1]
+
+    @property
+    def angular_reason(self) -> str:
+        """Why Algorithm 2 is in its mode."""
+        return ANGULAR[self.angular_case][1]
+
+
+def psi_be(R_be: np.ndarray) -> float:
+    """The angle psi_be of eqs. 3.58-3.60: the tool axis z_e projected on the x-y plane of F_b [rad]."""
+    return math.atan2(R_be[1, 2], R_be[0, 2])
+
+
+def command(
+    state: EventState,
+    cfg: VehicleEventsConfig,
+    ws: Workspace,
+    g_be: np.ndarray,
+    V_e: np.ndarray,
+    rpy: np.ndarray,
+    dt: float,
+) -> EventState:
+    """Run Algorithms 1 and 2, levelling (3.65), saturation (3.66) and the reference model (3.67).
+
+    Args:
+        state: the event state of the previous period (not modified).
+        cfg: the event settings.
+        ws: W_s (its mesh, O_s and W_i).
+        g_be: end effector pose in F_b, (4, 4).
+        V_e: commanded end-effector body twist (tool frame), (6,).
+        rpy: the vehicle's roll, pitch, yaw [rad], (3,).
+        dt: control period [s].
+
+    Returns:
+        The new state; its ``nu_d`` (6,) is the vehicle velocity reference for this period.
+    """
+    inside = ws.contains(g_be[0:3, 3])
+    flags = np.array([state.return_to_wi, state.return_to_psi_i])
+    nu_d = np.empty(6)
+    lin, ang = _command(
+        g_be, V_e, rpy, state.nu_d, ws.center, ws.wi_radius, inside, flags,
+        cfg.k_lin, math.radians(cfg.psi_i_deg), math.radians(cfg.psi_s_deg), cfg.k_ang,
+        cfg.k_roll_pitch, cfg.velocity_limit, cfg.reference_filter_time_constants, dt, nu_d,
+    )  # fmt: skip
+    return EventState(bool(flags[0]), bool(flags[1]), lin, ang, nu_d)
+
+
+@njit(cache=True)
+def _command(
+    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit, T, dt, out
+):
+    """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases."""
+    R_be = np.ascontiguousarray(g_be[0:3, 0:3])
+    p_be = g_be[0:3, 3].copy()
+    v_e_b = R_be @ np.ascontiguousarray(V_e[0:3])
+    w_e_b = R_be @ np.ascontiguousarray(V_e[3:6])
+    p_se = p_be - p_bs
+    w_b = nu_prev[3:6]
+    nu_s = np.zeros(6)
+    # Algorithm 1
+    follow = v_e_b + np.array(
+        [p_bs[1] * w_b[2] - p_bs[2] * w_b[1], p_bs[2] * w_b[0] - p_bs[0] * w_b[2], p_bs[0] * w_b[1] - p_bs[1] * w_b[0]]
+    )
+    alpha_v = v_e_b @ p_se  # eq. 3.54
+    if p_se @ p_se < wi_radius * wi_radius:
+        flags[0] = False
+        lin = 0
+    elif not inside and alpha_v >= 0.0:
+        nu_s[0:3] = follow
+        flags[0] = True
+        lin = 2
+    elif flags[0]:
+        nu_s[0:3] = follow + k_lin * p_se
+        lin = 3
+    else:
+        lin = 1
+    # Algorithm 2
+    psi = np.arctan2(R_be[1, 2], R_be[0, 2])
+    if abs(psi) < psi_i:
+        flags[1] = False
+        ang = 0
+    elif abs(psi) >= psi_s or flags[1]:
+        flags[1] = True
+        r = w_e_b[2] + k_ang * psi
+        nu_s[0] += p_be[1] * r
+        nu_s[1] -= p_be[0] * r
+        nu_s[5] += r
+        ang = 2
+    else:
+        ang = 1
+    nu_s[3] -= k_rp[0] * rpy[0]
+    nu_s[4] -= k_rp[1] * rpy[1]
+    for k in range(6):
+        x = min(max(nu_s[k], -limit[k]), limit[k])
+        out[k] = x + np.exp(-dt / T[k]) * (nu_prev[k] - x)
+    return lin, ang

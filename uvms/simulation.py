@@ -1,0 +1,380 @@
+"""The closed loop: pilot twist -> kinematic control + vehicle events -> SMC -> plant (thesis Fig. 3.1).
+
+Each :meth:`Simulation.step` advances one control period dt:
+1. the pilot's end-effector twist is checked, converted to the tool frame and clipped;
+2. the kinematic controller resolves it at the reference configuration xi_d (it is the
+   integrator of eq. 3.49, so the reference stays smooth whatever the plant does): vehicle events
+   give nu_d, the weights W follow the reference joints, eq. 3.48 gives zeta_d', optionally
+   filtered (3.50);
+3. the SMC turns (xi_d, zeta_d, zeta_d_dot) and the measured (xi, zeta) into tau (3.28), held
+   over the period;
+4. the plant is integrated over dt (true parameters, current); the arm has hard joint stops;
+5. xi_d advances with zeta_d (3.49).
+In kinematic-only mode (thesis 4.1) the plant is skipped and follows xi_d exactly.
+
+The loop owns state only: the model, the configuration and the workspace are immutable, and
+:meth:`Simulation.state` / :meth:`Simulation.restore` copy everything needed to replay a run
+bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from uvms.control import kinematic, smc, vehicle
+from uvms.control.config import ControlConfig
+from uvms.dynamics import chain
+from uvms.errors import CommandError
+from uvms.integrator import integrate
+from uvms.model import Model, load_model
+from uvms.quaternion import from_rotation, rotation_matrix, to_rpy
+
+FRAMES = ("tool", "vehicle", "world")
+
+
+class Telemetry(NamedTuple):
+    """Everything the loop knows after a step: an immutable record, cheap to publish.
+
+    Its arrays belong to the record (the loop never writes into them again).
+
+    Attributes:
+        t: simulation time [s].
+        xi, zeta: measured configuration (13,) and velocity (12,).
+        xi_d, zeta_d: reference configuration and velocity.
+        tau: commanded generalised forces (12,) [N, N m]; tau_saturated: which hit tau_limit.
+        ee_pose: g_0e measured, (4, 4).
+        ee_pose_desired: the commanded pose (the integral of the pilot's twists), (4, 4).
+        ee_pose_reference: g_0e at the reference configuration xi_d, (4, 4).
+        inside_ws, in_wi: the reference end effector is inside W_s / W_i.
+        linear_mode, angular_mode: Algorithm 1 / 2 modes ("still", "following", "returning").
+        linear_reason, angular_reason: why, in words.
+        psi_be: [rad]; W_diag: diagonal of W (12,).
+        joint_limit_margin: distance of each measured joint to its nearest limit [rad] (6,).
+        command: the twist actually resolved, tool frame (6,); command_clipped: it was limited.
+        task_scale: factor applied to the task to respect the vehicle velocity limit (1 = none).
+        joint_stop: joints resting on a hard stop this step, (6,) bool.
+    """
+
+    t: float
+    xi: np.ndarray
+    zeta: np.ndarray
+    xi_d: np.ndarray
+    zeta_d: np.ndarray
+    tau: np.ndarray
+    tau_saturated: np.ndarray
+    ee_pose: np.ndarray
+    ee_pose_desired: np.ndarray
+    ee_pose_reference: np.ndarray
+    inside_ws: bool
+    in_wi: bool
+    linear_mode: str
+    angular_mode: str
+    linear_reason: str
+    angular_reason: str
+    psi_be: float
+    W_diag: np.ndarray
+    joint_limit_margin: np.ndarray
+    command: np.ndarray
+    command_clipped: bool
+    task_scale: float
+    joint_stop: np.ndarray
+
+
+@dataclass
+class LoopState:
+    """The copyable state of the closed loop (plant, reference, controller memories).
+
+    ``pq_cmd`` = [p (3), Q (4)] is the commanded end-effector pose in F_0: the integral of the
+    pilot's twists, which the reference is held to (``uvms.control.kinematic.clik``).
+    """
+
+    t: float
+    xi: np.ndarray
+    zeta: np.ndarray
+    xi_d: np.ndarray
+    zeta_d: np.ndarray
+    zeta_d_dot: np.ndarray
+    weights: kinematic.WeightState
+    events: vehicle.EventState
+    current: np.ndarray
+    pq_cmd: np.ndarray
+    tau: np.ndarray = field(default_factory=lambda: np.zeros(12))
+
+
+def tool_twist(
+    twist: Any, frame: str, R_0b: np.ndarray, R_be: np.ndarray, limits: tuple[float, float]
+) -> tuple[np.ndarray, bool]:
+    """Validate a pilot twist and express it as the end effector's body twist V_0e (tool frame).
+
+    ``frame`` says which axes the twist's linear and angular parts are written in: "tool" (F_e,
+    the thesis' body twist), "vehicle" (F_b) or "world" (F_0). In every frame the linear part is
+    the velocity of the end-effector origin. Each part is then clipped to its norm limit.
+
+    Returns:
+        (V_0e (6,), whether it was clipped).
+
+    Raises:
+        CommandError: not six finite numbers, or an unknown frame.
+    """
+    if frame not in FRAMES:
+        raise CommandError(f"frame: expected one of {', '.join(FRAMES)}, got {frame!r}")
+    try:
+        V = np.array(twist, dtype=float)
+    except (TypeError, ValueError):
+        raise CommandError(f"twist: expected 6 numbers [vx, vy, vz, wx, wy, wz], got {twist!r}") from None
+    if V.shape != (6,):
+        raise CommandError(f"twist: expected 6 numbers [vx, vy, vz, wx, wy, wz], got shape {V.shape}")
+    vx, vy, vz, wx, wy, wz = V.tolist()
+    n_v = math.sqrt(vx * vx + vy * vy + vz * vz)
+    n_w = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if not (math.isfinite(n_v) and math.isfinite(n_w)):
+        raise CommandError(f"twist: expected finite numbers, got {V.tolist()}")
+    if frame != "tool":
+        R = R_be if frame == "vehicle" else R_0b @ R_be
+        V = np.concatenate([R.T @ V[0:3], R.T @ V[3:6]])
+    clipped = n_v > limits[0] or n_w > limits[1]
+    if n_v > limits[0]:
+        V[0:3] *= limits[0] / n_v
+    if n_w > limits[1]:
+        V[3:6] *= limits[1] / n_w
+    return V, clipped
+
+
+class Simulation:
+    """Closed-loop UVMS: plant with true parameters and current, kinematic control, events, SMC.
+
+    Args:
+        model: the plant and controller model (default: the reference UVMS).
+        config: a :class:`ControlConfig`, a path to a TOML with [control.*] sections, or None for
+            the reference settings of the model's parameter file.
+        workspace: W_s (default: the mesh named by the config, else the package's thesis mesh
+            with the config's centre and W_i radius).
+        xi0: initial configuration (default: the model's).
+    """
+
+    def __init__(
+        self,
+        model: Model | None = None,
+        config: ControlConfig | str | None = None,
+        workspace: Any = None,
+        xi0: np.ndarray | None = None,
+    ) -> None:
+        self.model = model or load_model()
+        if config is None:
+            config = ControlConfig.from_table(self.model.raw)
+        elif not isinstance(config, ControlConfig):
+            config = ControlConfig.load(config, ControlConfig.from_table(self.model.raw))
+        self.config: ControlConfig = config
+        self.workspace = workspace if workspace is not None else _workspace(config)
+        self._data = self.model.create_data()
+        self._xi0 = np.array(self.model.xi0 if xi0 is None else xi0, dtype=float)
+        kc = self.config.kinematic
+        self._decay = kc.joint_weight_decay ** (self.config.dt / kinematic.REFERENCE_PERIOD)
+        self._w_vehicle = np.full(6, kc.vehicle_weight)
+        self._q_lo = self.model.q_min + kc.joint_margin
+        self._q_hi = self.model.q_max - kc.joint_margin
+        self._zeros12 = np.zeros(12)
+        self._no_saturation = np.zeros(12, dtype=bool)
+        self._no_stop = np.zeros(6, dtype=bool)
+        for arr in (self._zeros12, self._no_saturation, self._no_stop):
+            arr.flags.writeable = False
+        self.reset()
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(self, xi0: np.ndarray | None = None) -> Telemetry:
+        """Back to rest at ``xi0`` (default: the initial configuration), reference = plant."""
+        if xi0 is not None:
+            self._xi0 = np.array(xi0, dtype=float)
+        xi = self._xi0.copy()
+        m = self.model
+        self._state = LoopState(
+            t=0.0,
+            xi=xi,
+            zeta=np.zeros(12),
+            xi_d=xi.copy(),
+            zeta_d=np.zeros(12),
+            zeta_d_dot=np.zeros(12),
+            weights=kinematic.WeightState.initial(xi[7:13], m.q_min, m.q_max),
+            events=vehicle.EventState(),
+            current=np.array(self.config.current, dtype=float),
+            pq_cmd=_pq(m.ee_pose(xi)),
+        )
+        self._telemetry = self._make_telemetry(
+            np.zeros(6), False, 1.0, self._no_saturation, self._no_stop,
+            np.concatenate([self._w_vehicle, self._state.weights.w_joint]),
+        )  # fmt: skip
+        return self._telemetry
+
+    def state(self) -> LoopState:
+        """A deep copy of the loop state (restore it with :meth:`restore` to replay from here)."""
+        return copy.deepcopy(self._state)
+
+    def restore(self, state: LoopState) -> None:
+        """Continue from a state taken with :meth:`state`."""
+        self._state = copy.deepcopy(state)
+        self._telemetry = self._make_telemetry(
+            np.zeros(6), False, 1.0, self._no_saturation, self._no_stop,
+            np.concatenate([self._w_vehicle, self._state.weights.w_joint]),
+        )  # fmt: skip
+
+    @property
+    def t(self) -> float:
+        """Simulation time [s]."""
+        return self._state.t
+
+    @property
+    def current(self) -> np.ndarray:
+        """Ocean current v_c in F_0 [m/s] that the plant sees (copy)."""
+        return self._state.current.copy()
+
+    @current.setter
+    def current(self, value: Any) -> None:
+        v = np.asarray(value, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise CommandError(f"current: expected 3 finite numbers [m/s] in F_0, got {value!r}")
+        self._state.current = v.copy()
+
+    @property
+    def telemetry(self) -> Telemetry:
+        """The record of the last step."""
+        return self._telemetry
+
+    # -- the loop ------------------------------------------------------------------------------
+    def step(self, ee_twist: Any = None, frame: str = "tool") -> Telemetry:
+        """Advance one control period with the pilot's end-effector twist (6,) in ``frame``.
+
+        Raises:
+            CommandError: the twist is not six finite numbers or the frame is unknown (the state
+                is left untouched).
+            SimulationDiverged: the plant blew up (the state is left at the start of the step).
+        """
+        st, m, cfg = self._state, self.model, self.config
+        kc = cfg.kinematic
+        dt = cfg.dt
+        g_be_d = self._g_be_d
+        R_0b_d = rotation_matrix(st.xi_d[3:7])
+        V, clipped = tool_twist(
+            np.zeros(6) if ee_twist is None else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
+            (kc.max_ee_speed, kc.max_ee_rate),
+        )  # fmt: skip
+
+        # kinematic control at the reference configuration (3.2), held to the commanded pose
+        pq_cmd = st.pq_cmd.copy()
+        V_ref = np.empty(6)
+        kinematic.clik(pq_cmd, self._g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
+        events = vehicle.command(st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt)
+        weights = kinematic.update_weights(st.weights, st.xi_d[7:13], m.q_min, m.q_max, self._decay)
+        J = m.ee_jacobian(st.xi_d)
+        w = np.concatenate([self._w_vehicle * kinematic.arm_dexterity(J, kc.singularity_threshold), weights.w_joint])
+        J_pinv, _ = kinematic.weighted_pinv(J, w, kc.damping_threshold, kc.damping_max)
+        zeta_cmd, task_scale = kinematic.resolve(J, J_pinv, V_ref, events.nu_d, cfg.vehicle.velocity_limit)
+        if kc.filter_zeta_d:
+            T = kc.zeta_filter_time_constants
+            zeta_d_dot = (zeta_cmd - st.zeta_d) / T
+            zeta_d = zeta_cmd + np.exp(-dt / T) * (st.zeta_d - zeta_cmd)
+        else:
+            # the reference's own rate over the period: a deterministic signal, not a measurement
+            zeta_d_dot = (zeta_cmd - st.zeta_d) / dt
+            zeta_d = zeta_cmd
+        xi_d_next = kinematic.integrate_reference(st.xi_d, zeta_d, dt)
+        kinematic.clamp_joints(xi_d_next, zeta_d, self._q_lo, self._q_hi)
+        pq_next = np.empty(7)
+        kinematic.se3_step(pq_cmd, V, dt, pq_next)
+
+        # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1)
+        if cfg.kinematic_only:
+            tau, saturated = self._zeros12, self._no_saturation
+            xi_next, zeta_next = xi_d_next.copy(), zeta_d.copy()
+            stop = self._no_stop
+        else:
+            tau, saturated, xi_next, zeta_next, stop = self._control_and_plant(st, zeta_d, zeta_d_dot)
+
+        self._state = LoopState(
+            t=st.t + dt, xi=xi_next, zeta=zeta_next, xi_d=xi_d_next, zeta_d=zeta_d, zeta_d_dot=zeta_d_dot,
+            weights=weights, events=events, current=st.current, pq_cmd=pq_next, tau=tau,
+        )  # fmt: skip
+        self._telemetry = self._make_telemetry(V, clipped, task_scale, saturated, stop, w)
+        return self._telemetry
+
+    def track(self, xi_d: Any, zeta_d: Any, zeta_d_dot: Any) -> Telemetry:
+        """One period of the sliding-mode controller alone, tracking a given reference (thesis 4.2).
+
+        Args:
+            xi_d: reference configuration at the start of the period (13,), unit quaternion.
+            zeta_d: reference velocity (12,), vehicle part in the desired body frame.
+            zeta_d_dot: its time derivative (12,).
+        """
+        st = self._state
+        arrays = []
+        for name, value, n in (("xi_d", xi_d, 13), ("zeta_d", zeta_d, 12), ("zeta_d_dot", zeta_d_dot, 12)):
+            a = np.array(value, dtype=float)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                raise CommandError(f"{name}: expected {n} finite numbers, got {value!r}")
+            arrays.append(a)
+        xi_d, zeta_d, zeta_d_dot = arrays
+        st = LoopState(**{**st.__dict__, "xi_d": xi_d, "zeta_d": zeta_d, "zeta_d_dot": zeta_d_dot})
+        tau, saturated, xi_next, zeta_next, stop = self._control_and_plant(st, zeta_d, zeta_d_dot)
+        self._state = LoopState(
+            **{**st.__dict__, "t": st.t + self.config.dt, "xi": xi_next, "zeta": zeta_next, "tau": tau}
+        )
+        w = np.concatenate([self._w_vehicle, st.weights.w_joint])
+        self._telemetry = self._make_telemetry(np.zeros(6), False, 1.0, saturated, stop, w)
+        return self._telemetry
+
+    def _control_and_plant(
+        self, st: LoopState, zeta_d: np.ndarray, zeta_d_dot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """SMC at the measured state against (st.xi_d, zeta_d, zeta_d_dot), then the plant over dt."""
+        m, cfg = self.model, self.config
+        # the estimates are the model's terms at the true current, scaled (thesis 4.2)
+        out = smc.control(m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, st.current)
+        xi_next, zeta_next = integrate(m, st.xi, st.zeta, out.tau, st.current, cfg.dt)
+        stop = kinematic.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
+        return out.tau, out.saturated, xi_next, zeta_next, stop
+
+    def _make_telemetry(
+        self,
+        V: np.ndarray,
+        clipped: bool,
+        task_scale: float,
+        saturated: np.ndarray,
+        stop: np.ndarray,
+        w: np.ndarray,
+    ) -> Telemetry:
+        st, m = self._state, self.model
+        g_be, g_0e, g_be_d, g_0e_d = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+        chain.ee_poses(m.dh, st.xi, g_be, g_0e)
+        chain.ee_poses(m.dh, st.xi_d, g_be_d, g_0e_d)
+        self._g_be_d, self._g_0e_d = g_be_d, g_0e_d
+        g_cmd = np.eye(4)
+        g_cmd[0:3, 0:3] = rotation_matrix(st.pq_cmd[3:7])
+        g_cmd[0:3, 3] = st.pq_cmd[0:3]
+        p_be = g_be_d[0:3, 3]
+        ev = st.events
+        q = st.xi[7:13]
+        d = p_be - self.workspace.center
+        return Telemetry(
+            st.t, st.xi, st.zeta, st.xi_d, st.zeta_d, st.tau, saturated, g_0e, g_cmd, g_0e_d,
+            self.workspace.contains(p_be), bool(d @ d < self.workspace.wi_radius**2),
+            ev.linear_mode.value, ev.angular_mode.value, ev.linear_reason, ev.angular_reason,
+            vehicle.psi_be(g_be_d[0:3, 0:3]), w, np.minimum(q - m.q_min, m.q_max - q),
+            V, clipped, task_scale, stop,
+        )  # fmt: skip
+
+
+def _pq(g: np.ndarray) -> np.ndarray:
+    """[p, Q] of a homogeneous transform."""
+    return np.concatenate([g[0:3, 3], from_rotation(g[0:3, 0:3])])
+
+
+def _workspace(config: ControlConfig) -> Any:
+    from uvms.workspace import Workspace, shipped_mesh_path
+
+    vc = config.vehicle
+    path = vc.workspace_mesh or shipped_mesh_path("thesis")
+    return Workspace.load(path, center=vc.ws_center, wi_radius=vc.wi_radius)

@@ -1,0 +1,144 @@
+"""End-effector trajectories from waypoints (thesis section 4.1, eq. 4.1).
+
+The thesis' scripts spread the waypoints uniformly over the run, interpolate position and
+roll-pitch-yaw angles with cubic splines and use the derivative: V_e,d = J_a,e^-1 P_d_dot, with
+J_a,e = diag(R_0e, T_Theta(Theta)) mapping the body twist to [p_dot; Theta_dot]. Only the rates
+drive the UVMS, so the waypoints are displacements: the desired pose starts at the end
+effector's initial pose g_0e(0) and moves by
+    p_d(t) = p_0e(0) + k_p (p(t) - p(0))                       (in F_0)
+    R_d(t) = R_0e(0) R(Theta(0))^T R(Theta(t))   with Theta(t) = Theta(0) + k_o (Theta_s(t) - Theta_s(0))
+where p, Theta_s are the splines and k_p, k_o <= 1 scale the rates down when they would exceed
+the limits (10 deg/s, 3 m/s by default). R_d has the body angular velocity of R(Theta(t)), which
+is what J_a,e^-1 gives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from uvms.errors import ConfigError
+from uvms.quaternion import from_rpy, rotation_matrix
+
+POSITION_COLUMNS = ("x_m", "y_m", "z_m")
+ORIENTATION_COLUMNS = ("roll_deg", "pitch_deg", "yaw_deg")
+
+
+def read_waypoints(path: str | Path, columns: tuple[str, ...]) -> np.ndarray:
+    """A CSV of waypoints with exactly ``columns`` as header, as an (N, 3) array.
+
+    Raises:
+        ConfigError: missing file, wrong header, fewer than 2 rows, or a non-finite value (the
+            message names the file, the row and the column).
+    """
+    p = Path(path)
+    try:
+        lines = p.read_text().strip().splitlines()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read waypoints ({exc.strerror or exc})") from None
+    if not lines:
+        raise ConfigError(f"{p}: empty file, expected a header {','.join(columns)}")
+    header = tuple(h.strip() for h in lines[0].split(","))
+    if header != columns:
+        raise ConfigError(f"{p}: expected the columns {','.join(columns)}, got {','.join(header)}")
+    rows = []
+    for n, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != len(columns):
+            raise ConfigError(f"{p}:{n}: expected {len(columns)} values, got {len(cells)}")
+        row = []
+        for name, cell in zip(columns, cells, strict=True):
+            try:
+                x = float(cell)
+            except ValueError:
+                raise ConfigError(f"{p}:{n}: {name}: expected a number, got {cell.strip()!r}") from None
+            if not np.isfinite(x):
+                raise ConfigError(f"{p}:{n}: {name}: expected a finite number, got {cell.strip()}")
+            row.append(x)
+        rows.append(row)
+    if len(rows) < 2:
+        raise ConfigError(f"{p}: expected at least 2 waypoints, got {len(rows)}")
+    return np.array(rows)
+
+
+def euler_rate_matrix(rpy: np.ndarray) -> np.ndarray:
+    """T_Theta(Theta), (3, 3): Theta_dot = T_Theta omega for the body angular velocity omega (z-y-x)."""
+    phi, theta = rpy[0], rpy[1]
+    sp, cp = np.sin(phi), np.cos(phi)
+    ct, tt = np.cos(theta), np.tan(theta)
+    return np.array([[1.0, sp * tt, cp * tt], [0.0, cp, -sp], [0.0, sp / ct, cp / ct]])
+
+
+@dataclass(frozen=True)
+class WaypointTrajectory:
+    """A smooth end-effector trajectory through waypoints, queried by time.
+
+    Attributes:
+        duration: length [s]; waypoints are spread uniformly over [0, duration].
+        g_0e0: the end effector's pose at t = 0, (4, 4).
+        k_position, k_orientation: the rate scale factors applied (1 when within the limits).
+    """
+
+    duration: float
+    g_0e0: np.ndarray
+    position: CubicSpline
+    orientation: CubicSpline
+    k_position: float
+    k_orientation: float
+
+    @classmethod
+    def from_waypoints(
+        cls,
+        positions: np.ndarray,
+        orientations_deg: np.ndarray,
+        duration: float,
+        g_0e0: np.ndarray,
+        max_speed: float = 3.0,
+        max_rate_deg: float = 10.0,
+    ) -> WaypointTrajectory:
+        """Cubic splines with zero end slopes through the waypoints (thesis section 4.1).
+
+        Args:
+            positions: (N, 3) waypoint positions [m] (displacements matter, see module docstring).
+            orientations_deg: (M, 3) roll, pitch, yaw [deg].
+            duration: run length [s].
+            g_0e0: initial end-effector pose in F_0.
+            max_speed: linear speed limit [m/s].
+            max_rate_deg: Euler-rate limit [deg/s].
+        """
+        if duration <= 0:
+            raise ConfigError(f"duration: expected > 0 s, got {duration}")
+        tp = np.linspace(0.0, duration, len(positions))
+        to = np.linspace(0.0, duration, len(orientations_deg))
+        pos = CubicSpline(tp, positions, bc_type="clamped")
+        ori = CubicSpline(to, np.radians(orientations_deg), bc_type="clamped")
+        t = np.linspace(0.0, duration, 4001)
+        speed = float(np.linalg.norm(pos(t, 1), axis=1).max())
+        rate = float(np.degrees(np.abs(ori(t, 1))).max())
+        k_p = min(1.0, max_speed / speed) if speed > 0 else 1.0
+        k_o = min(1.0, max_rate_deg / rate) if rate > 0 else 1.0
+        return cls(duration, np.array(g_0e0, dtype=float), pos, ori, k_p, k_o)
+
+    def _theta(self, t: float) -> np.ndarray:
+        return self.orientation(0.0) + self.k_orientation * (self.orientation(t) - self.orientation(0.0))
+
+    def pose(self, t: float) -> np.ndarray:
+        """The desired end-effector pose g_0e,d(t) in F_0, (4, 4)."""
+        t = min(max(t, 0.0), self.duration)
+        g = np.eye(4)
+        g[0:3, 3] = self.g_0e0[0:3, 3] + self.k_position * (self.position(t) - self.position(0.0))
+        R0 = rotation_matrix(from_rpy(*self.orientation(0.0)))
+        g[0:3, 0:3] = self.g_0e0[0:3, 0:3] @ R0.T @ rotation_matrix(from_rpy(*self._theta(t)))
+        return g
+
+    def twist(self, t: float) -> np.ndarray:
+        """V_e,d(t) = J_a,e^-1 P_d_dot (eq. 4.1): the desired end-effector body twist, (6,)."""
+        if t < 0.0 or t > self.duration:
+            return np.zeros(6)
+        R_d = self.pose(t)[0:3, 0:3]
+        p_dot = self.k_position * self.position(t, 1)
+        theta_dot = self.k_orientation * self.orientation(t, 1)
+        return np.concatenate([R_d.T @ p_dot, np.linalg.solve(euler_rate_matrix(self._theta(t)), theta_dot)])
