@@ -370,3 +370,27 @@ def test_total_system_tracks_the_thesis_waypoints_within_its_bounds(model, base)
     assert max(pos) < 0.10
     assert max(ang) < 2.0
     assert any(moved) and not all(moved)  # the vehicle moved only part of the time
+
+
+def test_estop_zeroes_the_command_and_holds_the_vehicle(model, base):
+    sim = kinematic_sim(model, base)
+    for _ in range(round(4.0 / sim.config.dt)):
+        tel = sim.step([0.2, 0.0, 0.0, 0.0, 0.0, 0.0], "vehicle")
+    assert tel.linear_mode == "following"
+    sim.estop = True
+    for _ in range(round(8.0 / sim.config.dt)):
+        tel = sim.step([0.2, 0.0, 0.0, 0.0, 0.0, 0.0], "vehicle")
+        assert np.array_equal(tel.command, np.zeros(6))
+    assert tel.linear_reason.startswith("e-stop")
+    assert np.abs(tel.zeta_d).max() < 1e-3  # everything comes to rest
+    sim.estop = False
+    assert sim.step([0.0, 0.01, 0, 0, 0, 0], "vehicle").command[1] != 0.0
+
+
+def test_reconfigure_takes_effect_on_the_next_step(model, base):
+    sim = kinematic_sim(model, base)
+    sim.reconfigure(config(base, kinematic_only=True, kinematic={"max_ee_speed": 0.01}))
+    tel = sim.step([0.1, 0, 0, 0, 0, 0])
+    assert tel.command_clipped and np.linalg.norm(tel.command[0:3]) == pytest.approx(0.01)
+    sim.reconfigure(config(base, kinematic_only=True, vehicle={"wi_radius": 0.2}))
+    assert sim.workspace.wi_radius == 0.2

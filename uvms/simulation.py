@@ -169,21 +169,33 @@ class Simulation:
             config = ControlConfig.from_table(self.model.raw)
         elif not isinstance(config, ControlConfig):
             config = ControlConfig.load(config, ControlConfig.from_table(self.model.raw))
-        self.config: ControlConfig = config
         self.workspace = workspace if workspace is not None else _workspace(config)
         self._data = self.model.create_data()
         self._xi0 = np.array(self.model.xi0 if xi0 is None else xi0, dtype=float)
-        kc = self.config.kinematic
-        self._decay = kc.joint_weight_decay ** (self.config.dt / kinematic.REFERENCE_PERIOD)
-        self._w_vehicle = np.full(6, kc.vehicle_weight)
-        self._q_lo = self.model.q_min + kc.joint_margin
-        self._q_hi = self.model.q_max - kc.joint_margin
+        self.reconfigure(config)
+        self.estop = False
         self._zeros12 = np.zeros(12)
         self._no_saturation = np.zeros(12, dtype=bool)
         self._no_stop = np.zeros(6, dtype=bool)
         for arr in (self._zeros12, self._no_saturation, self._no_stop):
             arr.flags.writeable = False
         self.reset()
+
+    def reconfigure(self, config: ControlConfig) -> None:
+        """Use new controller settings from the next step on (the loop state is kept).
+
+        The workspace mesh stays; a changed O_s or W_i radius takes effect on the same mesh.
+        """
+        self.config = config
+        kc = config.kinematic
+        self._decay = kc.joint_weight_decay ** (config.dt / kinematic.REFERENCE_PERIOD)
+        self._w_vehicle = np.full(6, kc.vehicle_weight)
+        self._q_lo = self.model.q_min + kc.joint_margin
+        self._q_hi = self.model.q_max - kc.joint_margin
+        ws = self.workspace
+        vc = config.vehicle
+        if not np.array_equal(ws.center, vc.ws_center) or ws.wi_radius != vc.wi_radius:
+            self.workspace = ws.with_center(vc.ws_center, vc.wi_radius)
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, xi0: np.ndarray | None = None) -> Telemetry:
@@ -248,6 +260,9 @@ class Simulation:
     def step(self, ee_twist: Any = None, frame: str = "tool") -> Telemetry:
         """Advance one control period with the pilot's end-effector twist (6,) in ``frame``.
 
+        While ``estop`` is set the twist is replaced by zero and the event-based vehicle motion is
+        suspended (its reference decays to rest), so the vehicle holds where it is.
+
         Raises:
             CommandError: the twist is not six finite numbers or the frame is unknown (the state
                 is left untouched).
@@ -259,7 +274,7 @@ class Simulation:
         g_be_d = self._g_be_d
         R_0b_d = rotation_matrix(st.xi_d[3:7])
         V, clipped = tool_twist(
-            np.zeros(6) if ee_twist is None else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
+            np.zeros(6) if ee_twist is None or self.estop else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
             (kc.max_ee_speed, kc.max_ee_rate),
         )  # fmt: skip
 
@@ -267,7 +282,9 @@ class Simulation:
         pq_cmd = st.pq_cmd.copy()
         V_ref = np.empty(6)
         kinematic.clik(pq_cmd, self._g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
-        events = vehicle.command(st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt)
+        events = vehicle.command(
+            st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt, hold=self.estop
+        )
         weights = kinematic.update_weights(st.weights, st.xi_d[7:13], m.q_min, m.q_max, self._decay)
         J = m.ee_jacobian(st.xi_d)
         w = np.concatenate([self._w_vehicle * kinematic.arm_dexterity(J, kc.singularity_threshold), weights.w_joint])

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import copy
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -228,6 +229,10 @@ class Workspace:
         self._bvh = k.build_bvh(V, F, _BVH_LEAF)
         self._build_grid()
 
+        self._set_center(center, wi_radius)
+
+    def _set_center(self, center: Any, wi_radius: float) -> None:
+        """Set O_s and r, checking that W_i lies inside W_s."""
         self.center = _as_point(center, "workspace centre O_s")
         self.center.flags.writeable = False
         if not (isinstance(wi_radius, int | float) and math.isfinite(wi_radius) and wi_radius > 0.0):
@@ -241,6 +246,17 @@ class Workspace:
                 f"W_i (centre {self.center.tolist()}, radius {self.wi_radius}) is not inside W_s: the "
                 f"centre is {depth:.4g} m from the boundary (thesis 3.2.2.1 requires W_i within W_s)"
             )
+
+    def with_center(self, center: Any, wi_radius: float) -> Workspace:
+        """The same W_s with another O_s and W_i radius (the acceleration structures are shared).
+
+        Raises:
+            WorkspaceError: O_s is not finite, r <= 0, or W_i is not inside W_s.
+        """
+        other = copy.copy(self)
+        other.metadata = dict(self.metadata)
+        other._set_center(center, wi_radius)
+        return other
 
     def _build_grid(self) -> None:
         V, F = self.vertices, self.faces

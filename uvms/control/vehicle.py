@@ -49,12 +49,15 @@ LINEAR = (
     (Mode.STILL, "end effector inside W_s"),
     (Mode.FOLLOWING, "end effector outside W_s and moving away from O_s: the vehicle follows it"),
     (Mode.RETURNING, "bringing the end effector back to W_i"),
+    (Mode.STILL, "e-stop: vehicle held"),
 )
 ANGULAR = (
     (Mode.STILL, "psi_be inside Psi_i"),
     (Mode.STILL, "psi_be inside Psi_s"),
     (Mode.RETURNING, "yawing about the end effector to bring psi_be back to Psi_i"),
+    (Mode.STILL, "e-stop: vehicle held"),
 )
+HOLD, HOLD_ANGULAR = 4, 3
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,7 @@ def command(
     V_e: np.ndarray,
     rpy: np.ndarray,
     dt: float,
+    hold: bool = False,
 ) -> EventState:
     """Run Algorithms 1 and 2, levelling (3.65), saturation (3.66) and the reference model (3.67).
 
@@ -119,10 +123,14 @@ def command(
         V_e: commanded end-effector body twist (tool frame), (6,).
         rpy: the vehicle's roll, pitch, yaw [rad], (3,).
         dt: control period [s].
+        hold: suspend the algorithms (an e-stop): nu_s = 0, so nu_d decays to rest.
 
     Returns:
         The new state; its ``nu_d`` (6,) is the vehicle velocity reference for this period.
     """
+    if hold:
+        nu_d = state.nu_d * np.exp(-dt / cfg.reference_filter_time_constants)
+        return EventState(False, False, HOLD, HOLD_ANGULAR, nu_d)
     inside = ws.contains(g_be[0:3, 3])
     flags = np.array([state.return_to_wi, state.return_to_psi_i])
     nu_d = np.empty(6)
