@@ -46,6 +46,22 @@ def _bench(args: argparse.Namespace) -> int:
     return main(args.section or None)
 
 
+def _run(args: argparse.Namespace) -> int:
+    from uvms.scenario.batch import run_command
+
+    return run_command(args.scenarios, args.out, args.jobs, not args.no_plots)
+
+
+def _results(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from uvms.scenario.results import build
+
+    path = build(Path(args.out), Path(args.runs_dir), args.jobs)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``uvms`` command."""
     parser = argparse.ArgumentParser(prog="uvms", description="Underwater vehicle-manipulator simulator")
@@ -60,6 +76,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="print speed figures and ratios against baselines")
     bench.add_argument("section", nargs="*", help="sections to run (default: all)")
     bench.set_defaults(func=_bench)
+    run = sub.add_parser("run", help="run scenario files headless (several files or globs run in parallel)")
+    run.add_argument("scenarios", nargs="+", help="scenario TOML files, globs, or shipped scenario names")
+    run.add_argument("--out", default=None, help="output folder (one sub-folder per scenario when several)")
+    run.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    run.set_defaults(func=_run)
+    results = sub.add_parser("results", help="run every shipped scenario and write the results table")
+    results.add_argument("--out", default="docs/results.md")
+    results.add_argument("--runs-dir", default="runs/results")
+    results.add_argument("--jobs", type=int, default=None)
+    results.set_defaults(func=_results)
     add_workspace_parser(sub)
     return parser
 

@@ -209,7 +209,7 @@ class Model:
         D_lin and D_quad,ang are eq. 2.122's damping matrix built from the linear coefficients
         and from the angular quadratic coefficients alone (|V| = 1); they set the RK4 substep of
         ``uvms.integrator``. Sampled at the initial configuration and at ``samples`` joint
-        configurations of a fixed-seed Halton sequence inside the limits, with a 25 % margin.
+        configurations of a fixed-seed Halton sequence inside the limits, with a 10 % margin.
         """
         from scipy.stats import qmc
 
@@ -225,7 +225,7 @@ class Model:
                 xi[7:] = q
                 M, D = _mass_and_unit_damping(self, only, xi)
                 worst = max(worst, float(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))).max()))
-            bounds.append(1.25 * worst)
+            bounds.append(1.1 * worst)
         return bounds[0], bounds[1]
 
     def create_data(self) -> Data:

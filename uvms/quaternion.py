@@ -6,6 +6,8 @@ This module is also the one place where the thesis' scalar-first order meets pin
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -133,13 +135,8 @@ def from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def to_rpy(R: np.ndarray) -> np.ndarray:
     """Roll-pitch-yaw angles [phi, theta, psi] of a rotation matrix (inverse of :func:`from_rpy`)."""
-    return np.array(
-        [
-            np.arctan2(R[2, 1], R[2, 2]),
-            -np.arcsin(np.clip(R[2, 0], -1.0, 1.0)),
-            np.arctan2(R[1, 0], R[0, 0]),
-        ]
-    )
+    r21, r22, r20, r10, r00 = float(R[2, 1]), float(R[2, 2]), float(R[2, 0]), float(R[1, 0]), float(R[0, 0])
+    return np.array([math.atan2(r21, r22), -math.asin(min(1.0, max(-1.0, r20))), math.atan2(r10, r00)])
 
 
 def xi_to_pin(xi: np.ndarray, out: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 from uvms.errors import ConfigError
 from uvms.quaternion import from_rpy, rotation_matrix
@@ -64,12 +65,22 @@ def read_waypoints(path: str | Path, columns: tuple[str, ...]) -> np.ndarray:
     return np.array(rows)
 
 
-def euler_rate_matrix(rpy: np.ndarray) -> np.ndarray:
-    """T_Theta(Theta), (3, 3): Theta_dot = T_Theta omega for the body angular velocity omega (z-y-x)."""
-    phi, theta = rpy[0], rpy[1]
-    sp, cp = np.sin(phi), np.cos(phi)
-    ct, tt = np.cos(theta), np.tan(theta)
-    return np.array([[1.0, sp * tt, cp * tt], [0.0, cp, -sp], [0.0, sp / ct, cp / ct]])
+def body_rates(theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+    """Body angular velocity from roll-pitch-yaw angles and rates (z-y-x), rows of (N, 3) -> (N, 3).
+
+    The inverse of Theta_dot = T_Theta(Theta) omega (Fossen 2011, eq. 2.41):
+    p = phi_dot - psi_dot sin(theta), q = theta_dot cos(phi) + psi_dot sin(phi) cos(theta),
+    r = -theta_dot sin(phi) + psi_dot cos(phi) cos(theta).
+    """
+    phi, th = theta[:, 0], theta[:, 1]
+    d = theta_dot
+    return np.column_stack(
+        [
+            d[:, 0] - d[:, 2] * np.sin(th),
+            d[:, 1] * np.cos(phi) + d[:, 2] * np.sin(phi) * np.cos(th),
+            -d[:, 1] * np.sin(phi) + d[:, 2] * np.cos(phi) * np.cos(th),
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -122,23 +133,40 @@ class WaypointTrajectory:
         k_o = min(1.0, max_rate_deg / rate) if rate > 0 else 1.0
         return cls(duration, np.array(g_0e0, dtype=float), pos, ori, k_p, k_o)
 
-    def _theta(self, t: float) -> np.ndarray:
-        return self.orientation(0.0) + self.k_orientation * (self.orientation(t) - self.orientation(0.0))
-
     def pose(self, t: float) -> np.ndarray:
         """The desired end-effector pose g_0e,d(t) in F_0, (4, 4)."""
-        t = min(max(t, 0.0), self.duration)
-        g = np.eye(4)
-        g[0:3, 3] = self.g_0e0[0:3, 3] + self.k_position * (self.position(t) - self.position(0.0))
-        R0 = rotation_matrix(from_rpy(*self.orientation(0.0)))
-        g[0:3, 0:3] = self.g_0e0[0:3, 0:3] @ R0.T @ rotation_matrix(from_rpy(*self._theta(t)))
-        return g
+        return self.poses(np.array([float(t)]))[0]
 
     def twist(self, t: float) -> np.ndarray:
-        """V_e,d(t) = J_a,e^-1 P_d_dot (eq. 4.1): the desired end-effector body twist, (6,)."""
-        if t < 0.0 or t > self.duration:
-            return np.zeros(6)
-        R_d = self.pose(t)[0:3, 0:3]
-        p_dot = self.k_position * self.position(t, 1)
-        theta_dot = self.k_orientation * self.orientation(t, 1)
-        return np.concatenate([R_d.T @ p_dot, np.linalg.solve(euler_rate_matrix(self._theta(t)), theta_dot)])
+        """V_e,d(t) = J_a,e^-1 P_d_dot (eq. 4.1): the desired end-effector body twist, (6,); zero outside the run."""
+        return self.twists(np.array([float(t)]))[0]
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        """Desired poses g_0e,d at times t (N,), shape (N, 4, 4) (vectorised :meth:`pose`)."""
+        tc = np.clip(t, 0.0, self.duration)
+        theta0 = self.orientation(0.0)
+        theta = theta0 + self.k_orientation * (self.orientation(tc) - theta0)
+        R0 = rotation_matrix(from_rpy(*theta0))
+        g = np.zeros((len(t), 4, 4))
+        g[:, 3, 3] = 1.0
+        g[:, 0:3, 3] = self.g_0e0[0:3, 3] + self.k_position * (self.position(tc) - self.position(0.0))
+        g[:, 0:3, 0:3] = self.g_0e0[0:3, 0:3] @ R0.T @ rpy_matrices(theta)
+        return g
+
+    def twists(self, t: np.ndarray) -> np.ndarray:
+        """V_e,d at times t (N,), shape (N, 6) (vectorised :meth:`twist`)."""
+        inside = (t >= 0.0) & (t <= self.duration)
+        tc = np.clip(t, 0.0, self.duration)
+        R_d = self.poses(tc)[:, 0:3, 0:3]
+        p_dot = self.k_position * self.position(tc, 1)
+        theta0 = self.orientation(0.0)
+        theta = theta0 + self.k_orientation * (self.orientation(tc) - theta0)
+        w = body_rates(theta, self.k_orientation * self.orientation(tc, 1))
+        out = np.concatenate([np.einsum("nji,nj->ni", R_d, p_dot), w], axis=1)
+        out[~inside] = 0.0
+        return out
+
+
+def rpy_matrices(theta: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) for rows [roll, pitch, yaw] of theta (N, 3), shape (N, 3, 3)."""
+    return Rotation.from_euler("ZYX", theta[:, ::-1]).as_matrix()

@@ -31,9 +31,9 @@ Shipped meshes (:func:`shipped_workspace`):
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
-import copy
 import math
 from dataclasses import dataclass
 from importlib import resources

@@ -98,6 +98,9 @@ class VehicleEventsConfig:
         k_roll_pitch: [k_phi, k_theta] of eq. 3.65 [1/s].
         reference_filter_time_constants: diagonal of A_nu in eq. 3.67 [s], (6,).
         velocity_limit: saturation of nu_s (eq. 3.66), (6,) [m/s, rad/s].
+        acceleration_limit: bound on the rate of nu_d, the event-based vehicle velocity reference
+            (6,) [m/s^2, rad/s^2]; infinite (the thesis) by default. Set to what the thrusters can
+            deliver (tau_max / (m + m_A)), the vehicle is never asked to accelerate harder.
     """
 
     ws_center: np.ndarray = field(default_factory=lambda: np.array([1.35, 0.0, -0.2]))
@@ -110,6 +113,7 @@ class VehicleEventsConfig:
     k_roll_pitch: np.ndarray = field(default_factory=lambda: np.array([1.0, 1.0]))
     reference_filter_time_constants: np.ndarray = field(default_factory=lambda: np.array([1, 1, 1, 0.9, 0.9, 0.9]))
     velocity_limit: np.ndarray = field(default_factory=lambda: np.array([2, 2, 2, 0.349, 0.349, 0.349]))
+    acceleration_limit: np.ndarray = field(default_factory=lambda: np.full(6, np.inf))
 
 
 @dataclass(frozen=True)
@@ -246,4 +250,11 @@ def _vehicle(f: Fields, base: VehicleEventsConfig) -> VehicleEventsConfig:
             "reference_filter_time_constants", 6, base.reference_filter_time_constants, minimum=1e-6
         ),
         velocity_limit=f.vector("velocity_limit", 6, base.velocity_limit, minimum=0.0),
+        acceleration_limit=_acceleration(f, base.acceleration_limit),
     )
+
+
+def _acceleration(f: Fields, base: np.ndarray) -> np.ndarray:
+    """The acceleration limit: six numbers > 0, or 0 for "none" (TOML has no infinity literal in lists)."""
+    a = f.vector("acceleration_limit", 6, base, minimum=0.0)
+    return np.where(a == 0.0, np.inf, a)

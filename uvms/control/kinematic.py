@@ -123,9 +123,11 @@ def resolve(
     """zeta_d' of eq. 3.48, with the task scaled down if it would exceed the vehicle velocity limit.
 
     The weighted inverse hands the vehicle large velocities when a joint nears its limit (the
-    spike of the thesis' section 4.3.2); rather than exceed ``vehicle_limit`` the commanded
-    end-effector twist V is scaled by the largest s in [0, 1] that keeps every vehicle entry
-    inside it (the thesis' own suggestion: reject high end-effector velocities there).
+    spike of the thesis' section 4.3.2) or the arm nears a singularity; rather than exceed
+    ``vehicle_limit`` the commanded end-effector twist V is scaled by the largest s in [0, 1] that
+    keeps every vehicle entry inside it (the thesis' own suggestion: reject high end-effector
+    velocities there). Where the null-space part alone is already past a bound, the task may
+    only not make it worse.
 
     Returns:
         (zeta_d' (12,), the scale s applied to V; 1 when nothing was limited).
@@ -137,9 +139,15 @@ def resolve(
     s = 1.0
     for k in range(6):
         tv, nv = task[k], null[k]
-        if abs(nv + tv) > vehicle_limit[k] and tv != 0.0:
-            room = (vehicle_limit[k] if tv > 0 else -vehicle_limit[k]) - nv
-            s = min(s, max(room / tv, 0.0))
+        if tv == 0.0:
+            continue
+        hi = max(vehicle_limit[k], nv)
+        lo = min(-vehicle_limit[k], nv)
+        x = nv + tv
+        if x > hi:
+            s = min(s, (hi - nv) / tv)
+        elif x < lo:
+            s = min(s, (lo - nv) / tv)
     return s * task + null, s
 
 

@@ -129,7 +129,9 @@ def command(
         The new state; its ``nu_d`` (6,) is the vehicle velocity reference for this period.
     """
     if hold:
-        nu_d = state.nu_d * np.exp(-dt / cfg.reference_filter_time_constants)
+        decayed = state.nu_d * np.exp(-dt / cfg.reference_filter_time_constants)
+        step = cfg.acceleration_limit * dt
+        nu_d = np.clip(decayed, state.nu_d - step, state.nu_d + step)
         return EventState(False, False, HOLD, HOLD_ANGULAR, nu_d)
     inside = ws.contains(g_be[0:3, 3])
     flags = np.array([state.return_to_wi, state.return_to_psi_i])
@@ -137,14 +139,14 @@ def command(
     lin, ang = _command(
         g_be, V_e, rpy, state.nu_d, ws.center, ws.wi_radius, inside, flags,
         cfg.k_lin, math.radians(cfg.psi_i_deg), math.radians(cfg.psi_s_deg), cfg.k_ang,
-        cfg.k_roll_pitch, cfg.velocity_limit, cfg.reference_filter_time_constants, dt, nu_d,
+        cfg.k_roll_pitch, cfg.velocity_limit, cfg.acceleration_limit, cfg.reference_filter_time_constants, dt, nu_d,
     )  # fmt: skip
     return EventState(bool(flags[0]), bool(flags[1]), lin, ang, nu_d)
 
 
 @njit(cache=True)
 def _command(
-    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit, T, dt, out
+    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit, accel, T, dt, out
 ):
     """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases."""
     R_be = np.ascontiguousarray(g_be[0:3, 0:3])
@@ -189,5 +191,6 @@ def _command(
     nu_s[4] -= k_rp[1] * rpy[1]
     for k in range(6):
         x = min(max(nu_s[k], -limit[k]), limit[k])
-        out[k] = x + np.exp(-dt / T[k]) * (nu_prev[k] - x)
+        y = x + np.exp(-dt / T[k]) * (nu_prev[k] - x)
+        out[k] = min(max(y, nu_prev[k] - accel[k] * dt), nu_prev[k] + accel[k] * dt)
     return lin, ang

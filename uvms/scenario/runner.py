@@ -1,0 +1,288 @@
+"""Running a scenario headless: the closed loop, every telemetry field recorded, metrics, files.
+
+``run_scenario`` steps a :class:`uvms.Simulation` through the scenario's input, records every
+telemetry field at every control period into preallocated arrays, and computes the metrics.
+A divergence ends the run cleanly: ``diverged = true``, the reason, and everything recorded up
+to that step. With ``out_dir`` it writes metrics.json, timeseries.csv, timeseries.npz, the plots
+and summary.txt.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from uvms.dynamics import chain
+from uvms.errors import SimulationDiverged
+from uvms.scenario.inputs import ConfigurationInput, WaypointsInput
+from uvms.scenario.spec import Scenario, load_scenario
+from uvms.simulation import Simulation
+
+MODES = {"still": 0, "following": 1, "returning": 2}
+
+# name -> width of every recorded series (1 = scalar)
+SERIES = {
+    "t": 1,
+    "xi": 13,
+    "zeta": 12,
+    "xi_d": 13,
+    "zeta_d": 12,
+    "tau": 12,
+    "tau_saturated": 12,
+    "ee_position": 3,
+    "ee_quaternion": 4,
+    "ee_position_desired": 3,
+    "ee_quaternion_desired": 4,
+    "ee_position_error": 1,
+    "ee_orientation_error_deg": 1,
+    "inside_ws": 1,
+    "in_wi": 1,
+    "linear_mode": 1,
+    "angular_mode": 1,
+    "psi_be": 1,
+    "W_diag": 12,
+    "joint_limit_margin": 6,
+    "command": 6,
+    "command_clipped": 1,
+    "task_scale": 1,
+    "joint_stop": 6,
+}
+
+
+@dataclass
+class RunResult:
+    """The outcome of one run.
+
+    Attributes:
+        name: the scenario's name.
+        metrics: JSON-able figures (see :func:`metrics`).
+        arrays: every recorded series, name -> (steps,) or (steps, width), up to the last step run.
+        files: what was written to the output folder.
+    """
+
+    name: str
+    metrics: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def diverged(self) -> bool:
+        """Whether the run ended in a divergence."""
+        return bool(self.metrics["diverged"])
+
+
+def run_scenario(
+    scenario: Scenario | str | Path | dict[str, Any],
+    out_dir: str | Path | None = None,
+    progress: Callable[[float], None] | None = None,
+    plots: bool = True,
+) -> RunResult:
+    """Run a scenario (object, file, shipped name or TOML-shaped dict) and optionally write its files.
+
+    Args:
+        scenario: what to run.
+        out_dir: folder for metrics.json, timeseries.csv/.npz, *.png and summary.txt.
+        progress: called with the completed fraction in [0, 1] about a hundred times.
+        plots: write the PNG plots (when ``out_dir`` is given).
+
+    Raises:
+        ConfigError: the scenario is invalid (names the file and key).
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    sim = Simulation(sc.model, sc.config, xi0=sc.xi0)
+    dt, n = sc.config.dt, sc.steps
+    starts = np.arange(n) * dt
+    ends = starts + dt
+    rec = {name: np.zeros((n,) if w == 1 else (n, w)) for name, w in SERIES.items()}
+    R = np.zeros((2, n, 3, 3))  # measured and desired end-effector attitudes
+    buffer: list[tuple[Any, np.ndarray]] = []
+    inp = sc.input
+    desired: np.ndarray | None = None
+    twists: np.ndarray | None = None
+    frames: list[str] = []
+    if isinstance(inp, ConfigurationInput):
+        xi_d, zeta_d, zeta_d_dot = inp.reference(starts)
+        desired = _poses_of(sc, inp.reference(ends)[0])
+    else:
+        twists, frames = inp.twists(starts + 0.5 * dt)
+        if isinstance(inp, WaypointsInput):
+            desired = inp.trajectory.poses(ends)
+    diverged, reason = False, ""
+    done = 0
+    wall0 = time.perf_counter()
+    report_every = max(1, n // 100)
+    for k in range(n):
+        try:
+            tel = sim.track(xi_d[k], zeta_d[k], zeta_d_dot[k]) if twists is None else sim.step(twists[k], frames[k])
+        except SimulationDiverged as exc:
+            diverged, reason = True, f"t = {k * dt:.3f} s: {exc}"
+            break
+        buffer.append((tel, tel.ee_pose_desired if desired is None else desired[k]))
+        done = k + 1
+        if len(buffer) == FLUSH:
+            _flush(rec, R, done - FLUSH, buffer)
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    wall = time.perf_counter() - wall0
+    _flush(rec, R, done - len(buffer), buffer)
+    _orientations(rec, R[0, :done], R[1, :done])
+    arrays = {name: a[:done] for name, a in rec.items()}
+    result = RunResult(sc.name, metrics(sc, arrays, diverged, reason, wall), arrays)
+    if progress is not None:
+        progress(1.0)
+    if out_dir is not None:
+        result.files = write_outputs(sc, result, Path(out_dir), plots=plots)
+    return result
+
+
+def _poses_of(sc: Scenario, xis: np.ndarray) -> np.ndarray:
+    out = np.empty((len(xis), 4, 4))
+    g_be = np.empty((4, 4))
+    for k, xi in enumerate(xis):
+        chain.ee_poses(sc.model.dh, np.ascontiguousarray(xi), g_be, out[k])
+    return out
+
+
+def _orientations(rec: dict[str, np.ndarray], R: np.ndarray, R_d: np.ndarray) -> None:
+    """Quaternions of the measured and desired end-effector attitudes and the angle between them."""
+    n = len(R)
+    if n == 0:
+        return
+    rec["ee_quaternion"][:n] = Rotation.from_matrix(R).as_quat(scalar_first=True)
+    rec["ee_quaternion_desired"][:n] = Rotation.from_matrix(R_d).as_quat(scalar_first=True)
+    cos = 0.5 * (np.einsum("nij,nij->n", R, R_d) - 1.0)
+    rec["ee_orientation_error_deg"][:n] = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+# telemetry fields copied as they are into the series of the same name
+DIRECT = ("t", "xi", "zeta", "xi_d", "zeta_d", "tau", "tau_saturated", "inside_ws", "in_wi", "psi_be", "W_diag",
+          "joint_limit_margin", "command", "command_clipped", "task_scale", "joint_stop")  # fmt: skip
+FLUSH = 500  # periods buffered between flushes into the preallocated series
+
+
+def _flush(rec: dict[str, np.ndarray], R: np.ndarray, start: int, buffer: list[tuple[Any, np.ndarray]]) -> None:
+    """Move buffered (telemetry, desired pose) pairs into the series from index ``start`` on."""
+    if not buffer:
+        return
+    stop = start + len(buffer)
+    tels = [b[0] for b in buffer]
+    for name in DIRECT:
+        rec[name][start:stop] = np.array([getattr(t, name) for t in tels])
+    g = np.array([t.ee_pose for t in tels])
+    g_d = np.array([b[1] for b in buffer])
+    rec["ee_position"][start:stop] = g[:, 0:3, 3]
+    rec["ee_position_desired"][start:stop] = g_d[:, 0:3, 3]
+    rec["ee_position_error"][start:stop] = np.linalg.norm(g[:, 0:3, 3] - g_d[:, 0:3, 3], axis=1)
+    rec["linear_mode"][start:stop] = [MODES[t.linear_mode] for t in tels]
+    rec["angular_mode"][start:stop] = [MODES[t.angular_mode] for t in tels]
+    R[0, start:stop] = g[:, 0:3, 0:3]
+    R[1, start:stop] = g_d[:, 0:3, 0:3]
+    buffer.clear()
+
+
+def metrics(sc: Scenario, a: dict[str, np.ndarray], diverged: bool, reason: str, wall: float) -> dict[str, Any]:
+    """The figures of a run (NaN-free: empty runs give zeros).
+
+    Keys: ee_position_error_max_m / _rms_m and ee_orientation_error_max_deg (against the input's
+    desired pose: the waypoint trajectory, the commanded pose for twist segments, the end effector
+    at xi_d for configuration runs), vehicle_travel_m (path length), tau_abs_max,
+    tau_saturated_fraction (share of periods with any axis at the limit), joint_limit_violations
+    (periods with a measured joint outside its limits), joint_stop_periods, vehicle_moving_fraction
+    (periods with |nu_d| > 1 mm/s or 1 mrad/s), outside_ws_fraction, vehicle_position_error_max_m
+    (configuration runs), diverged, reason, sim_time_s, wall_time_s, realtime_factor.
+    """
+    n = len(a["t"])
+    model = sc.model
+
+    def mx(x: np.ndarray) -> float:
+        return float(np.max(x)) if x.size else 0.0
+
+    q = a["xi"][:, 7:13]
+    violations = int(np.sum(np.any((q < model.q_min - 1e-12) | (q > model.q_max + 1e-12), axis=1)))
+    sim_time = n * sc.config.dt
+    out: dict[str, Any] = {
+        "scenario": sc.name,
+        "ee_position_error_max_m": mx(a["ee_position_error"]),
+        "ee_position_error_rms_m": float(np.sqrt(np.mean(a["ee_position_error"] ** 2))) if n else 0.0,
+        "ee_orientation_error_max_deg": mx(a["ee_orientation_error_deg"]),
+        "vehicle_travel_m": float(np.sum(np.linalg.norm(np.diff(a["xi"][:, 0:3], axis=0), axis=1))) if n > 1 else 0.0,
+        "tau_abs_max": mx(np.abs(a["tau"])),
+        "tau_saturated_fraction": float(np.mean(np.any(a["tau_saturated"] > 0, axis=1))) if n else 0.0,
+        "joint_limit_violations": violations,
+        "joint_stop_periods": int(np.sum(np.any(a["joint_stop"] > 0, axis=1))),
+        "vehicle_moving_fraction": float(
+            np.mean((np.abs(a["zeta_d"][:, 0:3]).max(axis=1) > 1e-3) | (np.abs(a["zeta_d"][:, 3:6]).max(axis=1) > 1e-3))
+        )
+        if n
+        else 0.0,
+        "outside_ws_fraction": float(np.mean(a["inside_ws"] == 0)) if n else 0.0,
+        "diverged": diverged,
+        "reason": reason,
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "realtime_factor": sim_time / wall if wall > 0 else math.inf,
+    }
+    if isinstance(sc.input, ConfigurationInput) and n:
+        out["vehicle_position_error_max_m"] = mx(np.linalg.norm(a["xi"][:, 0:3] - a["xi_d"][:, 0:3], axis=1))
+    return out
+
+
+def _columns() -> list[str]:
+    cols = []
+    for name, width in SERIES.items():
+        cols += [name] if width == 1 else [f"{name}_{i}" for i in range(width)]
+    return cols
+
+
+def write_outputs(sc: Scenario, result: RunResult, out: Path, plots: bool = True) -> list[Path]:
+    """Write metrics.json, timeseries.csv, timeseries.npz, summary.txt and (optionally) the plots."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    path = out / "metrics.json"
+    path.write_text(json.dumps(result.metrics, indent=2, allow_nan=False) + "\n")
+    files.append(path)
+    a = result.arrays
+    table = np.column_stack([a[name].reshape(len(a["t"]), -1) for name in SERIES]) if len(a["t"]) else np.zeros((0, 1))
+    path = out / "timeseries.csv"
+    np.savetxt(path, table, delimiter=",", header=",".join(_columns()), comments="", fmt="%.9g")
+    files.append(path)
+    path = out / "timeseries.npz"
+    np.savez_compressed(path, allow_pickle=False, **a)
+    files.append(path)
+    path = out / "summary.txt"
+    path.write_text(summary(sc, result))
+    files.append(path)
+    if plots and len(a["t"]):
+        from uvms.scenario.plots import write_plots
+
+        files += write_plots(sc, result, out)
+    return files
+
+
+def summary(sc: Scenario, result: RunResult) -> str:
+    """A short text summary of a run."""
+    m = result.metrics
+    lines = [
+        f"{sc.name}: {sc.description}".rstrip(": "),
+        f"  simulated {m['sim_time_s']:.2f} s in {m['wall_time_s']:.2f} s ({m['realtime_factor']:.0f}x real time)",
+        f"  end effector: position error max {m['ee_position_error_max_m'] * 100:.2f} cm "
+        f"(rms {m['ee_position_error_rms_m'] * 100:.2f} cm), orientation error max "
+        f"{m['ee_orientation_error_max_deg']:.2f} deg",
+        f"  vehicle: travelled {m['vehicle_travel_m']:.2f} m, moving {m['vehicle_moving_fraction'] * 100:.0f} % "
+        f"of the time; end effector outside W_s {m['outside_ws_fraction'] * 100:.0f} %",
+        f"  tau: max |tau_i| {m['tau_abs_max']:.0f}, saturated {m['tau_saturated_fraction'] * 100:.1f} % of periods",
+        f"  joints: {m['joint_limit_violations']} limit violations, {m['joint_stop_periods']} periods on a stop",
+    ]
+    if "vehicle_position_error_max_m" in m:
+        lines.append(f"  vehicle position error max {m['vehicle_position_error_max_m'] * 100:.2f} cm")
+    if m["diverged"]:
+        lines.append(f"  DIVERGED: {m['reason']}")
+    return "\n".join(lines) + "\n"
