@@ -69,11 +69,11 @@ def test_outputs_are_written(tmp_path):
 
 def test_divergence_ends_the_run_cleanly_with_what_was_recorded(tmp_path):
     # an absurd damping gain makes the sampled loop unstable: the plant blows up within a few periods
-    wild = {"control": {"smc": {"Kd": [1e6] * 12, "tau_limit": 0}}, "duration": 5.0}
-    result = run_scenario(load_scenario("thesis-4.3-total", wild), out_dir=tmp_path, plots=False)
+    wild = {"control": {"smc": {"Kd": [2e5] * 12, "tau_limit": 0}}, "duration": 3.0}
+    result = run_scenario(load_scenario("hotstab-cross-current", wild), out_dir=tmp_path, plots=False)
     assert result.diverged and "t = " in result.metrics["reason"]
     n = len(result.arrays["t"])
-    assert 0 < n < 625
+    assert 10 < n < 375
     assert np.all(np.isfinite(result.arrays["xi"]))
     assert json.loads((tmp_path / "metrics.json").read_text())["diverged"] is True
 

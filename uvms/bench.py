@@ -95,6 +95,7 @@ def main(sections: list[str] | None = None) -> int:
         "dynamics": lambda: dynamics_lines(model),
         "workspace": workspace_bench.bench_lines,
         "closed_loop": lambda: closed_loop_lines(model),
+        "scenario": scenario_lines,
     }
     for name in sections or list(available):
         print(f"== {name} ==", flush=True)
@@ -124,3 +125,16 @@ def closed_loop_lines(model: Model) -> list[str]:
             f"({dt / (t * 1e-6):.0f}x real time, goal >= {goal}x)"
         )
     return lines
+
+
+def scenario_lines() -> list[str]:
+    """The full 40 s thesis-4.3 run at 8 ms: wall time of the closed loop as the runner prints it."""
+    from uvms.scenario import load_scenario, run_scenario
+
+    sc = load_scenario("thesis-4.3-total")
+    run_scenario(load_scenario("thesis-4.3-total", {"duration": 0.5}), plots=False)
+    best = min((run_scenario(sc, plots=False).metrics for _ in range(2)), key=lambda m: m["wall_time_s"])
+    return [
+        f"scenario thesis-4.3-total, {best['sim_time_s']:.0f} s at 8 ms:        {best['wall_time_s']:8.2f} s wall  "
+        f"({best['realtime_factor']:.0f}x real time, goal <= 1 s / >= 40x)"
+    ]

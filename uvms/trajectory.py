@@ -3,13 +3,13 @@
 The thesis' scripts spread the waypoints uniformly over the run, interpolate position and
 roll-pitch-yaw angles with cubic splines and use the derivative: V_e,d = J_a,e^-1 P_d_dot, with
 J_a,e = diag(R_0e, T_Theta(Theta)) mapping the body twist to [p_dot; Theta_dot]. Only the rates
-drive the UVMS, so the waypoints are displacements: the desired pose starts at the end
-effector's initial pose g_0e(0) and moves by
-    p_d(t) = p_0e(0) + k_p (p(t) - p(0))                       (in F_0)
-    R_d(t) = R_0e(0) R(Theta(0))^T R(Theta(t))   with Theta(t) = Theta(0) + k_o (Theta_s(t) - Theta_s(0))
-where p, Theta_s are the splines and k_p, k_o <= 1 scale the rates down when they would exceed
-the limits (10 deg/s, 3 m/s by default). R_d has the body angular velocity of R(Theta(t)), which
-is what J_a,e^-1 gives.
+drive the UVMS, so the waypoints are displacements of the end effector's position and of its
+roll-pitch-yaw angles in F_0: the desired pose starts at the initial pose g_0e(0) and moves by
+    p_d(t) = p_0e(0) + (p(t) - p(0))                               (in F_0)
+    Theta_d(t) = Theta_0e(0) + (Theta_s(t) - Theta_s(0)),  R_d = Rz(psi) Ry(theta) Rx(phi)
+where p, Theta_s are the splines with their rates limited sample by sample (speed to 3 m/s,
+each Euler rate to 10 deg/s by default) and integrated back. A yaw waypoint turns the tool about
+the vertical, which is what moves psi_be in the thesis' section 4.1.2.
 """
 
 from __future__ import annotations
@@ -18,11 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from uvms.errors import ConfigError
-from uvms.quaternion import from_rpy, rotation_matrix
+from uvms.quaternion import to_rpy
 
 POSITION_COLUMNS = ("x_m", "y_m", "z_m")
 ORIENTATION_COLUMNS = ("roll_deg", "pitch_deg", "yaw_deg")
@@ -90,15 +91,14 @@ class WaypointTrajectory:
     Attributes:
         duration: length [s]; waypoints are spread uniformly over [0, duration].
         g_0e0: the end effector's pose at t = 0, (4, 4).
-        k_position, k_orientation: the rate scale factors applied (1 when within the limits).
+        clipped_fraction: share of the run where a rate limit was active.
     """
 
     duration: float
     g_0e0: np.ndarray
     position: CubicSpline
     orientation: CubicSpline
-    k_position: float
-    k_orientation: float
+    clipped_fraction: float
 
     @classmethod
     def from_waypoints(
@@ -126,12 +126,29 @@ class WaypointTrajectory:
         to = np.linspace(0.0, duration, len(orientations_deg))
         pos = CubicSpline(tp, positions, bc_type="clamped")
         ori = CubicSpline(to, np.radians(orientations_deg), bc_type="clamped")
-        t = np.linspace(0.0, duration, 4001)
-        speed = float(np.linalg.norm(pos(t, 1), axis=1).max())
-        rate = float(np.degrees(np.abs(ori(t, 1))).max())
-        k_p = min(1.0, max_speed / speed) if speed > 0 else 1.0
-        k_o = min(1.0, max_rate_deg / rate) if rate > 0 else 1.0
-        return cls(duration, np.array(g_0e0, dtype=float), pos, ori, k_p, k_o)
+        # the rates, limited sample by sample, integrated back into displacements
+        grid = np.linspace(0.0, duration, max(2, int(duration / 0.005) + 1))
+        v = pos(grid, 1)
+        speed = np.linalg.norm(v, axis=1)
+        fast = speed > max_speed
+        v[fast] *= (max_speed / speed[fast])[:, None]
+        w_lim = np.radians(max_rate_deg)
+        w = ori(grid, 1)
+        clipped = fast | np.any(np.abs(w) > w_lim, axis=1)
+        w = np.clip(w, -w_lim, w_lim)
+        dp = cumulative_trapezoid(v, grid, axis=0, initial=0.0)
+        dtheta = cumulative_trapezoid(w, grid, axis=0, initial=0.0)
+        return cls(
+            duration,
+            np.array(g_0e0, dtype=float),
+            CubicSpline(grid, dp),
+            CubicSpline(grid, dtheta),
+            float(np.mean(clipped)),
+        )
+
+    def _theta(self, t: np.ndarray) -> np.ndarray:
+        """Theta_d at times t, (N, 3) [rad]."""
+        return to_rpy(self.g_0e0[0:3, 0:3]) + self.orientation(t)
 
     def pose(self, t: float) -> np.ndarray:
         """The desired end-effector pose g_0e,d(t) in F_0, (4, 4)."""
@@ -144,13 +161,11 @@ class WaypointTrajectory:
     def poses(self, t: np.ndarray) -> np.ndarray:
         """Desired poses g_0e,d at times t (N,), shape (N, 4, 4) (vectorised :meth:`pose`)."""
         tc = np.clip(t, 0.0, self.duration)
-        theta0 = self.orientation(0.0)
-        theta = theta0 + self.k_orientation * (self.orientation(tc) - theta0)
-        R0 = rotation_matrix(from_rpy(*theta0))
+        theta = self._theta(tc)
         g = np.zeros((len(t), 4, 4))
         g[:, 3, 3] = 1.0
-        g[:, 0:3, 3] = self.g_0e0[0:3, 3] + self.k_position * (self.position(tc) - self.position(0.0))
-        g[:, 0:3, 0:3] = self.g_0e0[0:3, 0:3] @ R0.T @ rpy_matrices(theta)
+        g[:, 0:3, 3] = self.g_0e0[0:3, 3] + self.position(tc)
+        g[:, 0:3, 0:3] = rpy_matrices(theta)
         return g
 
     def twists(self, t: np.ndarray) -> np.ndarray:
@@ -158,10 +173,9 @@ class WaypointTrajectory:
         inside = (t >= 0.0) & (t <= self.duration)
         tc = np.clip(t, 0.0, self.duration)
         R_d = self.poses(tc)[:, 0:3, 0:3]
-        p_dot = self.k_position * self.position(tc, 1)
-        theta0 = self.orientation(0.0)
-        theta = theta0 + self.k_orientation * (self.orientation(tc) - theta0)
-        w = body_rates(theta, self.k_orientation * self.orientation(tc, 1))
+        p_dot = self.position(tc, 1)
+        theta = self._theta(tc)
+        w = body_rates(theta, self.orientation(tc, 1))
         out = np.concatenate([np.einsum("nji,nj->ni", R_d, p_dot), w], axis=1)
         out[~inside] = 0.0
         return out

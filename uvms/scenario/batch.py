@@ -5,7 +5,7 @@ from __future__ import annotations
 import glob
 import os
 import queue
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import Manager
 from pathlib import Path
 from typing import Any
@@ -73,14 +73,17 @@ def run_many(
                 if step > 0:
                     bar.update(step)
 
-        for future in as_completed(futures):
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             drain()
-            path = futures[future]
-            results[names[path]] = future.result()
-            remaining = 100 - round(100 * done.get(path, 0.0))
-            done[path] = 1.0
-            if remaining > 0:
-                bar.update(remaining)
+            for future in finished:
+                path = futures[future]
+                results[names[path]] = future.result()
+                remaining = 100 - round(100 * done.get(path, 0.0))
+                done[path] = 1.0
+                if remaining > 0:
+                    bar.update(remaining)
         bar.close()
     return results
 

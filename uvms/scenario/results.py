@@ -66,16 +66,17 @@ WHY = {
         "2 deg."
     ),
     "thesis-4.3.1-tau-limited": (
-        "Saturation bites during the early following phase, where the trajectory asks the vehicle to "
-        "accelerate harder than 4000 N allow; afterwards our run keeps tracking to the end instead of losing "
-        "it at 32 s."
+        "Like the thesis, saturation costs tracking: the trajectory asks the vehicle to accelerate and turn "
+        "harder than 4000 N and 4000 N m allow, first in the early following phase and again towards the end."
     ),
     "thesis-4.3.2-filtered": (
         "The time of the largest |tau_c,1| and of the first joint-limit weight above 100 are measured."
     ),
     "printed-4.3-total": ("The kinematic control exactly as printed, for comparison with thesis-4.3-total."),
     "ours-4.3.1-shaped": (
-        "Our variant of 4.3.1: the zeta_d filter of eq. 3.50 shapes the reference under the same 4000 limit."
+        "The zeta_d filter of eq. 3.50 alone does not keep tracking under the 4000 limit. Shaping the "
+        "reference to what the thrusters can give (acceleration_limit on nu_d) is in the library; a "
+        "tuned variant that beats the thesis here is still to be found."
     ),
 }
 
@@ -120,9 +121,11 @@ def observations(name: str, a: dict[str, np.ndarray], m: dict[str, Any]) -> str:
             f"mean offset is [{mean[0] * 100:.1f}, {mean[1] * 100:.1f}, {mean[2] * 100:.1f}] cm (x, y, z); " + common
         )
     if name.endswith(("4.3.1-tau-limited", "4.3.1-shaped")):
-        lost = _first(t, a["ee_position_error"] > 0.10)
+        e = a["ee_position_error"]
+        lost = _first(t, e > 0.10)
         where = (
-            f"the position error first exceeds 10 cm at t = {lost:.1f} s"
+            f"the position error first exceeds 10 cm at t = {lost:.1f} s and does so {100 * np.mean(e > 0.1):.0f} % "
+            f"of the time; after t = 32 s it reaches {100 * e[t > 32.0].max(initial=0.0):.1f} cm"
             if lost is not None
             else "the position error stays below 10 cm"
         )
@@ -165,6 +168,9 @@ def build(out: Path, runs_dir: Path, jobs: int | None = None) -> Path:
     lines += [
         "",
         "## Speed",
+        "",
+        "Measured in the batch above, two runs at a time on the two cores; a run alone is faster "
+        "(`uv run uvms bench scenario`).",
         "",
         "| run | simulated | wall (closed loop) | real-time factor |",
         "| --- | --- | --- | --- |",
