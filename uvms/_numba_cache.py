@@ -3,7 +3,8 @@
 numba's ``cache=True`` checks only the file that defines a function, not the files of the
 functions it calls: after an edit or an upgrade of ``uvms/dynamics/bodies.py`` the integrator
 in ``uvms/integrator.py`` would keep running its stale compiled copy. Keying the whole cache on
-all sources makes any change start from a fresh cache. Must run before any kernel is defined.
+all kernel modules makes any change to compiled code start from a fresh cache. Must run before
+any kernel is defined.
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ from pathlib import Path
 
 
 def _sources_hash() -> str:
+    """Hash of the modules that define compiled kernels (the others cannot make a cache stale)."""
     root = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
+        text = path.read_bytes()
+        if b"@njit" in text:
+            digest.update(str(path.relative_to(root)).encode())
+            digest.update(text)
     return digest.hexdigest()[:16]
 
 

@@ -97,7 +97,15 @@ def main(sections: list[str] | None = None) -> int:
         "closed_loop": lambda: closed_loop_lines(model),
         "scenario": scenario_lines,
     }
-    for name in sections or list(available):
+    default = list(available)
+
+    def server() -> list[str]:
+        from uvms.bench_server import bench_lines
+
+        return bench_lines()
+
+    available["server"] = server
+    for name in sections or default:
         print(f"== {name} ==", flush=True)
         for line in available[name]():
             print(line, flush=True)

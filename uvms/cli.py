@@ -10,40 +10,19 @@ from uvms.workspace_cli import add_workspace_parser
 
 
 def _serve(args: argparse.Namespace) -> int:
-    try:
-        from server.main import serve
-    except ImportError:
-        return _headless_demo(args)
+    # the web server is a separate package (uvms itself never imports it)
+    from server.main import serve
+
     return int(serve(args))
-
-
-def _headless_demo(args: argparse.Namespace) -> int:
-    """Until the web server lands: run the reference UVMS headless for a few seconds and report."""
-    import time
-
-    import numpy as np
-
-    from uvms import integrate, load_model
-
-    print("uvms serve: the web server is not built yet; running a headless demo of the plant instead.")
-    model = load_model(args.model)
-    xi, zeta = model.xi0.copy(), np.zeros(12)
-    t0 = time.perf_counter()
-    steps = round(args.duration / model.dt)
-    for _ in range(steps):
-        xi, zeta = integrate(model, xi, zeta, np.zeros(12), model.current0, model.dt)
-    wall = time.perf_counter() - t0
-    print(
-        f"released at rest in current {model.current0.tolist()} m/s for {args.duration:.1f} s: "
-        f"vehicle at {np.round(xi[:3], 3).tolist()} m; {args.duration / wall:.0f}x real time"
-    )
-    return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
     from uvms.bench import main
 
-    return main(args.section or None)
+    sections = list(args.section or [])
+    if args.server:
+        sections.append("server")
+    return main(sections or None)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -67,14 +46,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uvms", description="Underwater vehicle-manipulator simulator")
     sub = parser.add_subparsers(dest="command", required=True)
     serve = sub.add_parser("serve", help="start the simulator and open it in a browser")
-    serve.add_argument("--host", default="127.0.0.1")
-    serve.add_argument("--port", type=int, default=8000)
-    serve.add_argument("--viser-port", type=int, default=8080)
+    serve.add_argument("--host", default=None, help="interface (default 127.0.0.1, env UVMS_HOST)")
+    serve.add_argument("--port", type=int, default=None, help="HTTP port, 0 = any free (default 8000, env UVMS_PORT)")
+    serve.add_argument("--viser-port", type=int, default=None, help="3D scene port (default 8080, env UVMS_VISER_PORT)")
+    serve.add_argument(
+        "--control-period",
+        type=float,
+        default=None,
+        help="loop dt [s], 0.001..0.05 (default 0.008, env UVMS_CONTROL_PERIOD)",
+    )
+    serve.add_argument("--runs-dir", default=None, help="run store folder (default runs/server, env UVMS_RUNS_DIR)")
+    serve.add_argument("--deadman", type=float, default=None, help="pilot timeout [s] (default 0.3, env UVMS_DEADMAN)")
+    serve.add_argument("--max-queued-runs", type=int, default=None, help="queued+running runs before 429 (default 4)")
     serve.add_argument("--model", default=None, help="parameter TOML (default: the reference UVMS)")
-    serve.add_argument("--duration", type=float, default=5.0, help="headless demo length [s]")
     serve.set_defaults(func=_serve)
     bench = sub.add_parser("bench", help="print speed figures and ratios against baselines")
-    bench.add_argument("section", nargs="*", help="sections to run (default: all)")
+    bench.add_argument(
+        "section",
+        nargs="*",
+        help="sections: dynamics, workspace, closed_loop, scenario, server (default: all but server)",
+    )
+    bench.add_argument("--server", action="store_true", help="also run the server benchmark (about 75 s)")
     bench.set_defaults(func=_bench)
     run = sub.add_parser("run", help="run scenario files headless (several files or globs run in parallel)")
     run.add_argument("scenarios", nargs="+", help="scenario TOML files, globs, or shipped scenario names")

@@ -185,17 +185,21 @@ class Simulation:
         """Use new controller settings from the next step on (the loop state is kept).
 
         The workspace mesh stays; a changed O_s or W_i radius takes effect on the same mesh.
+
+        Raises:
+            WorkspaceError: the new W_i is not inside W_s (nothing is changed).
         """
+        ws = self.workspace
+        vc = config.vehicle
+        if not np.array_equal(ws.center, vc.ws_center) or ws.wi_radius != vc.wi_radius:
+            ws = ws.with_center(vc.ws_center, vc.wi_radius)  # raises before anything changes
+        self.workspace = ws
         self.config = config
         kc = config.kinematic
         self._decay = kc.joint_weight_decay ** (config.dt / kinematic.REFERENCE_PERIOD)
         self._w_vehicle = np.full(6, kc.vehicle_weight)
         self._q_lo = self.model.q_min + kc.joint_margin
         self._q_hi = self.model.q_max - kc.joint_margin
-        ws = self.workspace
-        vc = config.vehicle
-        if not np.array_equal(ws.center, vc.ws_center) or ws.wi_radius != vc.wi_radius:
-            self.workspace = ws.with_center(vc.ws_center, vc.wi_radius)
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, xi0: np.ndarray | None = None) -> Telemetry:

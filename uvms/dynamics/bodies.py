@@ -110,6 +110,27 @@ def _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c):
     a_c[2] = w[0] * vcb[1] - w[1] * vcb[0]
 
 
+@njit(cache=True)
+def _prepare(dh, xi, zeta, vc):
+    """Buffers and the shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms`."""
+    R_0b = np.empty((3, 3))
+    R_b = np.empty((7, 3, 3))
+    p_b = np.empty((7, 3))
+    J = np.empty((7, 6, 12))
+    Jd = np.empty((7, 6, 12))
+    zeta_r = np.empty(12)
+    a_c = np.zeros(12)
+    _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+    return R_0b, R_b, J, Jd, zeta_r, a_c
+
+
+@njit(cache=True, inline="always")
+def _restoring(R_0b, R_bi, row, env, up, scratch, W):
+    """Gravity plus buoyancy wrench W on one body (eq. 2.113), from its parameter row."""
+    _body_up(R_0b, R_bi, up)
+    restoring.wrench(up, row[0], row[1], row[2:5], row[5:8], env, scratch, W)
+
+
 @njit(cache=True, inline="always")
 def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
     """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
@@ -155,14 +176,7 @@ def bias(
         The largest angular-velocity component of any body relative to the water [rad/s], which
         sets how stiff the quadratic damping is (``uvms.integrator``).
     """
-    R_0b = np.empty((3, 3))
-    R_b = np.empty((7, 3, 3))
-    p_b = np.empty((7, 3))
-    J = np.empty((7, 6, 12))
-    Jd = np.empty((7, 6, 12))
-    zeta_r = np.empty(12)
-    a_c = np.zeros(12)
-    _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, vc)
     M_out[:, :] = 0.0
     b_out[:] = 0.0
     Vr = np.empty(6)
@@ -204,8 +218,7 @@ def bias(
             w_max = max(w_max, abs(Vc[r]))
         damping.wrench_at_origin(Fc, r_cg, F)
         # restoring forces enter with a minus sign (they stand on the left of eq. 2.125)
-        _body_up(R_0b, R_b[i], up)
-        restoring.wrench(up, row[0], row[1], r_cg, row[5:8], env, Fc, W)
+        _restoring(R_0b, R_b[i], row, env, up, Fc, W)
         for r in range(6):
             F[r] -= W[r]
         if rigid:
@@ -268,14 +281,7 @@ def terms(
     With these, C_A zeta + D zeta + Xi equals the added-mass, damping and current part of
     :func:`bias`, whatever the split.
     """
-    R_0b = np.empty((3, 3))
-    R_b = np.empty((7, 3, 3))
-    p_b = np.empty((7, 3))
-    J = np.empty((7, 6, 12))
-    Jd = np.empty((7, 6, 12))
-    zeta_r = np.empty(12)
-    a_c = np.zeros(12)
-    _kinematics(dh, xi, zeta, vc, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, vc)
     M_A_out[:, :] = 0.0
     C_A_out[:, :] = 0.0
     D_out[:, :] = 0.0
@@ -320,8 +326,7 @@ def terms(
                     s += Ad_inv[k, r] * dd[k] * Ad_inv[k, c]
                 Dfull[r, c] = s
         _add_JtAJ(Ji, Dfull, ncol, AJ, D_out)
-        _body_up(R_0b, R_b[i], up)
-        restoring.wrench(up, row[0], row[1], r_cg, row[5:8], env, p, W)
+        _restoring(R_0b, R_b[i], row, env, up, p, W)
         for r in range(6):
             W[r] = -W[r]
         _add_JtX(Ji, W, ncol, N_out)

@@ -1,0 +1,399 @@
+"""The real-time loop: one thread that steps the simulation at its control period, paced on wall time.
+
+Pacing (as in MuJoCo's viewer and loop-rate-limiters): tick k is due at an absolute deadline
+``start + k * period`` on ``time.perf_counter``, with ``period = dt / speed``, so small wake-up
+jitter never accumulates and sim time follows wall time. A tick that starts a whole period late
+is an *overrun*: the schedule re-syncs to now instead of firing a burst of catch-up ticks (sim
+time then lags wall time by the lost ticks, which is the honest answer for a pilot). At speed
+"max" the loop does not sleep at all.
+
+Each tick takes the pilot's latest twist from the :class:`~server.channel.CommandChannel`
+(zero once the deadman expired), steps :class:`uvms.Simulation` and publishes an immutable
+:class:`Snapshot`. Control actions queued on the channel run between ticks, in this thread,
+so the simulation is only ever touched here. A divergence pauses the loop with its reason;
+nothing a client sends can end the thread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import sys
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from server.channel import CommandChannel
+from server.models import LoopStats
+from uvms import ControlConfig, Simulation, SimulationDiverged, Telemetry
+from uvms.workspace import Workspace
+
+log = logging.getLogger(__name__)
+
+WINDOW = 1024  # ticks kept for the statistics
+# Sim time may trail wall time by this much before the clock re-syncs: a scheduler hiccup of a
+# few milliseconds is made up by running the late ticks back to back (a pilot cannot see 5 ms),
+# a longer stall is written off instead of replayed as a burst.
+MAX_LAG = 0.005
+# Python hands the GIL over every 5 ms by default: the loop thread waking from its sleep could
+# wait that long behind a handler serialising JSON. A shorter interval bounds that wait.
+SWITCH_INTERVAL = 0.0005
+
+
+class LoopStateError(RuntimeError):
+    """An action that the loop's current state does not allow (e.g. stepping while running)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """What the loop published after its latest tick or action: immutable, safe to share.
+
+    Attributes:
+        tick: ticks since start; a new value means a new snapshot.
+        telemetry: the simulation's record of its last step.
+        paused: not advancing (asked to, or diverged).
+        diverged: the last step blew up; ``reason`` says how. Reset recovers.
+        current: ocean current v_c in F_0 [m/s], (3,), read-only.
+        estop: the e-stop is engaged.
+        command_seq: ``seq`` of the pilot command the last step used.
+        speed: sim seconds per wall second (None: as fast as possible).
+        workspace: the W_s in use (for signed distances; read-only).
+        published: ``time.perf_counter()`` when it was published.
+    """
+
+    tick: int
+    telemetry: Telemetry
+    paused: bool
+    diverged: bool
+    reason: str
+    current: np.ndarray
+    estop: bool
+    command_seq: int | None
+    speed: float | None
+    workspace: Workspace
+    published: float
+
+
+class Pacer:
+    """Absolute deadlines on ``time.perf_counter``, re-synced (never burst) after an overrun.
+
+    A tick that starts late but within ``max_lag`` of its deadline keeps the schedule (the next
+    one is then due at once, so sim time catches up within a few milliseconds); later than that,
+    the schedule restarts from now and the tick counts as an overrun.
+
+    Args:
+        period: wall seconds per tick, or None for no pacing.
+        max_lag: the most sim time may trail wall time before a re-sync [s] (at least one period).
+    """
+
+    def __init__(self, period: float | None, max_lag: float = 0.0) -> None:
+        self.period = period
+        self.max_lag = max_lag
+        self.overruns = 0
+        self.late = 0
+        self._deadline = time.perf_counter()
+
+    def restart(self, period: float | None) -> None:
+        """New period; the next tick is due now (after a pause, a speed change, a reset)."""
+        self.period = period
+        self._deadline = time.perf_counter()
+
+    def remaining(self) -> float:
+        """Seconds until the next tick is due (<= 0: due now)."""
+        if self.period is None:
+            return 0.0
+        return self._deadline - time.perf_counter()
+
+    def start_tick(self) -> None:
+        """Book the tick that starts now and set the next deadline."""
+        if self.period is None:
+            return
+        lag = time.perf_counter() - self._deadline
+        if lag > max(self.period, self.max_lag):
+            self.overruns += 1
+            self._deadline += lag
+        elif lag > self.period:
+            self.late += 1
+        self._deadline += self.period
+
+
+class TickStats:
+    """Ring buffers of tick start times and compute times, read by other threads.
+
+    A reader may see a buffer half-way through one update; percentiles over 1024 ticks do not
+    care, and no lock sits in the loop's path.
+    """
+
+    def __init__(self) -> None:
+        self.starts = np.zeros(WINDOW)
+        self.durations = np.zeros(WINDOW)
+        self.ticks = 0
+        self._in_window = 0
+
+    def restart_window(self) -> None:
+        """Forget the window (the rate of a paused or re-paced loop starts afresh)."""
+        self._in_window = 0
+
+    def record(self, start: float, duration: float) -> None:
+        """Book one tick."""
+        i = self.ticks % WINDOW
+        self.starts[i] = start
+        self.durations[i] = duration
+        self.ticks += 1
+        self._in_window += 1
+
+    def rate(self) -> float:
+        """Ticks per wall second over the window (0 with fewer than two ticks in it)."""
+        n = min(self._in_window, WINDOW)
+        if n < 2:
+            return 0.0
+        last = (self.ticks - 1) % WINDOW
+        first = (self.ticks - n) % WINDOW
+        span = self.starts[last] - self.starts[first]
+        return (n - 1) / span if span > 0 else 0.0
+
+    def durations_ms(self) -> np.ndarray:
+        """Compute times of the ticks in the window [ms] (a copy)."""
+        n = min(self.ticks, WINDOW)
+        return self.durations[:n] * 1e3 if self.ticks < WINDOW else self.durations * 1e3
+
+
+class RealTimeLoop:
+    """The simulation thread.
+
+    Args:
+        sim: the simulation it owns from :meth:`start` on (nobody else may touch it).
+        channel: where commands and actions come from.
+        speed: sim seconds per wall second, None for as fast as possible.
+        paused: start paused.
+    """
+
+    def __init__(
+        self, sim: Simulation, channel: CommandChannel, speed: float | None = 1.0, paused: bool = False
+    ) -> None:
+        self.sim = sim
+        self.channel = channel
+        self._speed = speed
+        self._paused = paused
+        self._diverged = False
+        self._reason = ""
+        self._current = _frozen(sim.current)
+        self._seq: int | None = None
+        self._stats = TickStats()
+        self._pacer = Pacer(self._period(), MAX_LAG)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="uvms-realtime-loop", daemon=True)
+        self._switch_interval = sys.getswitchinterval()
+        self.started = time.perf_counter()  # wall-clock origin of the published states
+        self._snapshot = self._make_snapshot(sim.telemetry)
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the thread."""
+        sys.setswitchinterval(SWITCH_INTERVAL)
+        self.started = time.perf_counter()
+        self._pacer.restart(self._period())
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread and cancel the actions it will not run."""
+        self._stop.set()
+        self.channel.wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+        self.channel.cancel_pending()
+        sys.setswitchinterval(self._switch_interval)
+
+    @property
+    def alive(self) -> bool:
+        """The thread is running."""
+        return self._thread.is_alive()
+
+    # -- what others read -------------------------------------------------------------------------
+    @property
+    def snapshot(self) -> Snapshot:
+        """The latest published snapshot (a plain attribute read: atomic)."""
+        return self._snapshot
+
+    def stats(self) -> LoopStats:
+        """Rate and tick-time statistics over the recent window."""
+        d = self._stats.durations_ms()
+        p50, p99 = np.percentile(d, [50, 99]).tolist() if d.size else (0.0, 0.0)
+        worst = float(d.max()) if d.size else 0.0
+        running = not (self._paused or self._diverged)
+        dt = self.sim.config.dt
+        return LoopStats(
+            target_rate=None if self._speed is None else self._speed / dt,
+            rate=self._stats.rate() if running else 0.0,
+            tick_p50_ms=p50,
+            tick_p99_ms=p99,
+            tick_max_ms=worst,
+            overruns=self._pacer.overruns,
+            late=self._pacer.late,
+            ticks=self._stats.ticks,
+            speed=self._speed,
+        )
+
+    # -- actions (thread-safe: each returns a future resolved by the loop thread) ----------------
+    def pause(self) -> Future[Snapshot]:
+        """Stop advancing."""
+        return self.channel.submit(lambda: self._set_paused(True))
+
+    def resume(self) -> Future[Snapshot]:
+        """Advance again (a diverged loop stays paused until reset)."""
+        return self.channel.submit(lambda: self._set_paused(False))
+
+    def step(self, count: int = 1) -> Future[Snapshot]:
+        """Advance a paused loop by ``count`` ticks at once, with the pilot's current command.
+
+        The future raises :class:`LoopStateError` if the loop is running or diverged.
+        """
+        return self.channel.submit(lambda: self._step(count))
+
+    def reset(self) -> Future[Snapshot]:
+        """Back to the initial state, clearing a divergence; the current setting is kept."""
+        return self.channel.submit(self._reset)
+
+    def set_current(self, velocity: Any) -> Future[Snapshot]:
+        """New ocean current v_c in F_0 [m/s] (validated by the simulation)."""
+        return self.channel.submit(lambda: self._set_current(velocity))
+
+    def set_speed(self, speed: float | None) -> Future[Snapshot]:
+        """Sim seconds per wall second (None: as fast as possible)."""
+        return self.channel.submit(lambda: self._set_speed(speed))
+
+    def set_estop(self, engaged: bool) -> Future[Snapshot]:
+        """Engage or release the e-stop; engaging also drops the pilot's command."""
+        return self.channel.submit(lambda: self._set_estop(engaged))
+
+    def reconfigure(self, config: ControlConfig) -> Future[Snapshot]:
+        """New controller settings from the next tick on."""
+        return self.channel.submit(lambda: self._reconfigure(config))
+
+    # -- the thread -------------------------------------------------------------------------------
+    def _run(self) -> None:
+        wake = self.channel.wake
+        while not self._stop.is_set():
+            wake.clear()
+            self.channel.run_actions()
+            if self._paused or self._diverged:
+                wake.wait(0.5)
+                continue
+            remaining = self._pacer.remaining()
+            if remaining > 0:
+                # wakes early for an action, runs it, then waits out the rest of the period
+                wake.wait(remaining)
+                continue
+            self._pacer.start_tick()
+            self._tick()
+            if self._speed is None:
+                time.sleep(0)  # unpaced: still let the web threads have the GIL between ticks
+
+    def _tick(self) -> None:
+        start = time.perf_counter()
+        twist, frame, seq = self.channel.take(start)
+        try:
+            telemetry = self.sim.step(twist, frame)
+        except SimulationDiverged as exc:
+            self._diverge(str(exc))
+            return
+        except Exception as exc:
+            # a bug, not a client's doing: keep the thread and the last good state, say what broke
+            log.exception("simulation step failed")
+            self._diverge(f"internal error in the simulation step: {type(exc).__name__}: {exc}")
+            return
+        self._seq = seq
+        self._snapshot = self._make_snapshot(telemetry)
+        self._stats.record(start, time.perf_counter() - start)
+
+    def _diverge(self, reason: str) -> None:
+        log.warning("simulation diverged: %s", reason)
+        self._diverged = True
+        self._reason = reason
+        self.channel.stop()
+        self._publish()
+
+    def _make_snapshot(self, telemetry: Telemetry) -> Snapshot:
+        return Snapshot(
+            tick=self._stats.ticks,
+            telemetry=telemetry,
+            paused=self._paused or self._diverged,
+            diverged=self._diverged,
+            reason=self._reason,
+            current=self._current,
+            estop=self.sim.estop,
+            command_seq=self._seq,
+            speed=self._speed,
+            workspace=self.sim.workspace,
+            published=time.perf_counter(),
+        )
+
+    def _publish(self) -> Snapshot:
+        self._snapshot = self._make_snapshot(self.sim.telemetry)
+        return self._snapshot
+
+    def _period(self) -> float | None:
+        return None if self._speed is None else self.sim.config.dt / self._speed
+
+    def _restart_clock(self) -> None:
+        self._pacer.restart(self._period())
+        self._stats.restart_window()
+
+    # -- action bodies (loop thread only) ---------------------------------------------------------
+    def _set_paused(self, paused: bool) -> Snapshot:
+        if self._paused and not paused:
+            self._restart_clock()
+        self._paused = paused
+        return self._publish()
+
+    def _step(self, count: int) -> Snapshot:
+        if self._diverged:
+            raise LoopStateError(f"the simulation diverged ({self._reason}); reset it first")
+        if not self._paused:
+            raise LoopStateError("the simulation is running; pause it before stepping")
+        for _ in range(count):
+            self._tick()
+            if self._diverged:
+                break
+        return self._snapshot
+
+    def _reset(self) -> Snapshot:
+        self.channel.stop()
+        self.sim.reset()
+        self.sim.current = self._current
+        self._diverged = False
+        self._reason = ""
+        self._seq = None
+        self._restart_clock()
+        return self._publish()
+
+    def _set_current(self, velocity: Any) -> Snapshot:
+        self.sim.current = velocity
+        self._current = _frozen(self.sim.current)
+        return self._publish()
+
+    def _set_speed(self, speed: float | None) -> Snapshot:
+        self._speed = speed
+        self._restart_clock()
+        return self._publish()
+
+    def _set_estop(self, engaged: bool) -> Snapshot:
+        if engaged:
+            self.channel.stop()
+        self.sim.estop = engaged
+        return self._publish()
+
+    def _reconfigure(self, config: ControlConfig) -> Snapshot:
+        # the period is a server setting: a patch of the gains never changes the clock
+        self.sim.reconfigure(dataclasses.replace(config, dt=self.sim.config.dt))
+        return self._publish()
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a

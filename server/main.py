@@ -1,0 +1,51 @@
+"""``uvms serve``: the app under uvicorn, with the URLs printed once everything is up."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import socket
+
+import uvicorn
+
+from server.app import create_app
+from server.services import Services
+from server.settings import Settings
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on (host, port); port 0 picks a free one."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(128)
+    sock.set_inheritable(True)
+    return sock
+
+
+def serve(args: argparse.Namespace) -> int:
+    """Run the server until interrupted; returns the exit code.
+
+    Raises:
+        ConfigError: a setting (flag or environment variable) is malformed.
+    """
+    settings = Settings.from_sources(args)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    # bound here, before uvicorn starts, so that the printed URL has the real port even for port 0
+    try:
+        sock = bind(settings.host, settings.port)
+    except OSError as exc:
+        print(f"uvms serve: error: cannot listen on {settings.host}:{settings.port}: {exc.strerror}")
+        return 2
+    settings = settings.model_copy(update={"port": sock.getsockname()[1]})
+
+    def announce(svc: Services) -> None:
+        base = f"http://{settings.host}:{settings.port}"
+        print(f"uvms serve: simulator at {base}/  (API docs: {base}/docs)", flush=True)
+        if svc.scene is not None:
+            print(f"uvms serve: 3D scene at http://{settings.host}:{svc.scene.port}/", flush=True)
+
+    server = uvicorn.Server(uvicorn.Config(create_app(settings, on_ready=announce), log_level="warning"))
+    server.run(sockets=[sock])
+    return 0

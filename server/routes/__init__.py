@@ -1,0 +1,1 @@
+"""One APIRouter per concern: teleop, state, sim (and the environment), control settings, runs, pages."""

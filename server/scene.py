@@ -1,0 +1,284 @@
+"""The viser 3D scene: the UVMS drawn from the loop's snapshots at 30 Hz, plus a GUI panel.
+
+viser runs its own web server on its own port (it has no ASGI mount), so it lives beside the
+FastAPI app and is started and stopped by the app's lifespan. A thread of this module reads the
+latest :class:`~server.loop.Snapshot` and redraws inside ``server.atomic()``, so a browser never
+sees half an update. It never touches the simulation: the GUI's buttons and the current
+setting go through the loop's actions like any REST call.
+
+Drawn: seabed grid and water fog; the vehicle hull (a box around its CG); the arm links as
+cylinders between successive DH frame origins, joints as spheres; the end-effector frame and
+the commanded one; W_s translucent in the vehicle frame (orange when the end effector is
+outside it); the W_i sphere; the end effector's trail; an arrow for the current.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot
+
+from server.loop import RealTimeLoop, Snapshot
+from server.models import MAX_CURRENT_SPEED
+from uvms import Model
+from uvms.kinematics import body_poses
+from uvms.quaternion import from_rotation
+
+log = logging.getLogger(__name__)
+
+FRAME_RATE = 30.0  # Hz, scene redraws
+PLOT_EVERY = 3  # frames between plot refreshes (10 Hz is plenty for a human and cheaper)
+PLOT_SECONDS = 10.0  # history shown in the plots
+TRAIL_POINTS = 300  # 10 s of trail at 30 Hz
+SEABED_DEPTH = 8.0  # m below the start of the vehicle
+CURRENT_ARROW_SCALE = 2.0  # m of arrow per m/s of current
+
+WATER = (12, 44, 72)
+WS_INSIDE = (80, 170, 255)
+WS_OUTSIDE = (255, 140, 40)
+
+
+def segment_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(midpoint, scalar-first quaternion turning +z onto b - a): the pose of a cylinder from a to b."""
+    d = b - a
+    n = float(np.linalg.norm(d))
+    z = d / n if n > 0 else np.array([0.0, 0.0, 1.0])
+    # shortest rotation e_z -> z: axis e_z x z, half-angle form avoids trigonometry
+    w = 1.0 + z[2]
+    if w < 1e-9:  # pointing straight down: any half-turn about a horizontal axis
+        return 0.5 * (a + b), np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([w, -z[1], z[0], 0.0])
+    return 0.5 * (a + b), q / np.linalg.norm(q)
+
+
+class Scene:
+    """A viser server drawing the loop's state, with its GUI panel.
+
+    Args:
+        loop: where the snapshots come from and the GUI's actions go.
+        model: the UVMS model (read-only here; its poses are computed on a private Data).
+        host, port: where viser listens (port 0: any free port; viser moves on if it is taken).
+    """
+
+    def __init__(self, loop: RealTimeLoop, model: Model, host: str, port: int) -> None:
+        self.loop = loop
+        self.model = model
+        # a private Data: the loop thread uses the model's own buffers concurrently
+        self._data = model.create_data()
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.port = self.server.get_port()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="uvms-viser-scene", daemon=True)
+        self._trail: collections.deque[np.ndarray] = collections.deque(maxlen=TRAIL_POINTS)
+        n_plot = int(PLOT_SECONDS * FRAME_RATE / PLOT_EVERY)
+        self._history: collections.deque[tuple[float, ...]] = collections.deque(maxlen=n_plot)
+        self._last_t = -1.0
+        self._followed: np.ndarray | None = None  # vehicle position the cameras were last moved with
+        self._build_scene()
+        self._build_gui()
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start redrawing."""
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop redrawing and shut the viser server down."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        self.server.stop()
+
+    # -- construction -----------------------------------------------------------------------------
+    def _build_scene(self) -> None:
+        s = self.server.scene
+        s.set_up_direction("+z")
+        s.configure_fog(6.0, 40.0, color=WATER)
+        s.add_grid(
+            "/seabed", width=80.0, height=80.0, cell_size=1.0, section_size=5.0,
+            position=(0.0, 0.0, -SEABED_DEPTH), cell_color=(90, 80, 60), section_color=(120, 105, 80),
+        )  # fmt: skip
+        vehicle = self.model.bodies[0]
+        box = self.model.raw["body"][0].get("box", [2.3, 2.0, 1.0])
+        self._vehicle = s.add_frame("/vehicle", show_axes=True, axes_length=0.4, axes_radius=0.015)
+        s.add_box(
+            "/vehicle/hull", color=(230, 200, 40), dimensions=tuple(box), opacity=0.55,
+            position=tuple(vehicle.r_cg.tolist()),
+        )  # fmt: skip
+        ws = self.loop.snapshot.workspace
+        self._ws = s.add_mesh_simple(
+            "/vehicle/ws", np.asarray(ws.vertices, dtype=np.float32), np.asarray(ws.faces, dtype=np.uint32),
+            color=WS_INSIDE, opacity=0.18, side="double", cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        self._wi = s.add_icosphere(
+            "/vehicle/wi", radius=ws.wi_radius, color=(120, 255, 160), opacity=0.35,
+            position=tuple(ws.center.tolist()), cast_shadow=False,
+        )  # fmt: skip
+        self._links = []
+        a, d = self.model.dh_a, self.model.dh_d
+        for i in range(6):
+            length = float(np.hypot(a[i], d[i]))
+            # a zero-length link (the reference wrist) has nothing to draw
+            self._links.append(
+                s.add_cylinder(f"/arm/link{i + 1}", radius=0.07, height=length, color=(200, 200, 210))
+                if length > 1e-6
+                else None
+            )
+        self._joints = [s.add_icosphere(f"/arm/joint{i + 1}", radius=0.1, color=(60, 60, 70)) for i in range(6)]
+        self._ee = s.add_frame("/ee", axes_length=0.25, axes_radius=0.015)
+        self._ee_desired = s.add_frame("/ee_desired", axes_length=0.3, axes_radius=0.006, origin_color=(255, 80, 80))
+        self._trail_handle = s.add_line_segments(
+            "/trail", np.zeros((1, 2, 3), dtype=np.float32), (255, 255, 255), thickness=0.01
+        )
+        self._current_arrow = s.add_arrows(
+            "/current", np.zeros((1, 2, 3), dtype=np.float32), (90, 200, 255), shaft_radius=0.03, head_radius=0.08
+        )
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Simulation"):
+            self._status = gui.add_markdown("")
+            pause = gui.add_button("Pause / resume")
+            reset = gui.add_button("Reset")
+            self._follow = gui.add_checkbox("Camera follows the vehicle", True)
+        with gui.add_folder("Ocean current"):
+            self._current = gui.add_vector3("v_c in F_0 [m/s]", tuple(self.loop.snapshot.current.tolist()), step=0.05)
+            apply = gui.add_button("Apply current")
+        with gui.add_folder("Modes"):
+            self._modes = gui.add_markdown("")
+        with gui.add_folder("Plots"):
+            empty = np.zeros(2)
+            self._error_plot = gui.add_uplot(
+                (empty, empty, empty),
+                (
+                    viser.uplot.Series(label="t [s]"),
+                    viser.uplot.Series(label="position error [cm]", stroke="#ff7f0e", width=2),
+                    viser.uplot.Series(label="attitude error [deg]", stroke="#1f77b4", width=2),
+                ),
+                title="End-effector error (commanded - measured)",
+                aspect=1.6,
+            )
+            self._tau_plot = gui.add_uplot(
+                (empty, empty, empty, empty),
+                (
+                    viser.uplot.Series(label="t [s]"),
+                    viser.uplot.Series(label="|force| [kN]", stroke="#d62728", width=2),
+                    viser.uplot.Series(label="|moment| [kN m]", stroke="#9467bd", width=2),
+                    viser.uplot.Series(label="|joint tau| [kN m]", stroke="#2ca02c", width=2),
+                ),
+                title="tau",
+                aspect=1.6,
+            )
+
+        @pause.on_click
+        def _(_: Any) -> None:
+            (self.loop.resume() if self.loop.snapshot.paused else self.loop.pause())
+
+        @reset.on_click
+        def _(_: Any) -> None:
+            self._trail.clear()
+            self._history.clear()
+            self.loop.reset()
+
+        @apply.on_click
+        def _(_: Any) -> None:
+            v = np.array(self._current.value, dtype=float)
+            speed = float(np.linalg.norm(v))
+            if speed > MAX_CURRENT_SPEED:  # the same bound as PUT /api/environment/current
+                v *= MAX_CURRENT_SPEED / speed
+            self.loop.set_current(v)
+
+    # -- redraw -----------------------------------------------------------------------------------
+    def _run(self) -> None:
+        period = 1.0 / FRAME_RATE
+        frame = 0
+        last: Snapshot | None = None
+        deadline = time.perf_counter()
+        while not self._stop.is_set():
+            deadline += period
+            snap = self.loop.snapshot
+            try:
+                if snap is not last:
+                    self._draw(snap, plots=frame % PLOT_EVERY == 0)
+                    last = snap
+                    frame += 1
+            except Exception:  # a drawing bug must not take the scene down for good
+                log.exception("scene update failed")
+            self._stop.wait(max(0.0, deadline - time.perf_counter()))
+            deadline = max(deadline, time.perf_counter() - period)
+
+    def _draw(self, snap: Snapshot, plots: bool) -> None:
+        tel = snap.telemetry
+        if tel.t < self._last_t:  # a reset: the old trail and plots belong to another run
+            self._trail.clear()
+            self._history.clear()
+        self._last_t = tel.t
+        poses = body_poses(self.model, self._data, tel.xi)
+        origins = poses[:, 0:3, 3]
+        p_e = tel.ee_pose[0:3, 3]
+        self._trail.append(p_e.astype(np.float32))
+        p_b = tel.xi[0:3]
+        with self.server.atomic():
+            self._vehicle.position = p_b
+            self._vehicle.wxyz = tel.xi[3:7]
+            for i, link in enumerate(self._links):
+                self._joints[i].position = origins[i]
+                if link is not None:
+                    link.position, link.wxyz = segment_pose(origins[i], origins[i + 1])
+            self._ee.position, self._ee.wxyz = p_e, from_rotation(tel.ee_pose[0:3, 0:3])
+            g_d = tel.ee_pose_desired
+            self._ee_desired.position, self._ee_desired.wxyz = g_d[0:3, 3], from_rotation(g_d[0:3, 0:3])
+            self._ws.color = WS_INSIDE if tel.inside_ws else WS_OUTSIDE
+            if len(self._trail) >= 2:
+                trail = np.asarray(self._trail)
+                self._trail_handle.points = np.stack([trail[:-1], trail[1:]], axis=1)
+            tail = p_b + np.array([0.0, 0.0, 1.5])
+            self._current_arrow.points = np.array([[tail, tail + CURRENT_ARROW_SCALE * snap.current]], dtype=np.float32)
+            self._status.content = (
+                f"t = {tel.t:.2f} s  \n"
+                + ("**diverged**: " + snap.reason if snap.diverged else ("paused" if snap.paused else "running"))
+                + ("  \n**E-STOP**" if snap.estop else "")
+            )
+            self._modes.content = (
+                f"linear: **{tel.linear_mode}** ({tel.linear_reason})  \n"
+                f"angular: **{tel.angular_mode}** ({tel.angular_reason})  \n"
+                f"inside W_s: {tel.inside_ws}, in W_i: {tel.in_wi}"
+            )
+            if self._follow.value:
+                self._follow_vehicle(p_b)
+            if plots:
+                self._plot(tel)
+        self._followed = p_b.copy()
+
+    def _follow_vehicle(self, p_b: np.ndarray) -> None:
+        """Move every client's camera with the vehicle, keeping the view the pilot chose."""
+        if self._followed is None:
+            return
+        delta = p_b - self._followed
+        if not np.any(delta):
+            return
+        for client in self.server.get_clients().values():
+            camera = client.camera
+            if camera.update_timestamp == 0.0:  # the browser has not reported its camera yet
+                continue
+            camera.look_at = np.asarray(camera.look_at) + delta
+            camera.position = np.asarray(camera.position) + delta
+
+    def _plot(self, tel: Any) -> None:
+        g, g_d = tel.ee_pose, tel.ee_pose_desired
+        e_p = 100.0 * float(np.linalg.norm(g_d[0:3, 3] - g[0:3, 3]))
+        cos = (float(np.trace(g_d[0:3, 0:3].T @ g[0:3, 0:3])) - 1.0) / 2.0
+        e_r = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        kilo = np.linalg.norm(tel.tau.reshape(4, 3)[[0, 1]], axis=1) / 1e3  # force, moment
+        self._history.append((tel.t, e_p, e_r, kilo[0], kilo[1], float(np.linalg.norm(tel.tau[6:])) / 1e3))
+        if len(self._history) < 2:
+            return
+        h = np.asarray(self._history).T
+        self._error_plot.data = (h[0], h[1], h[2])
+        self._tau_plot.data = (h[0], h[3], h[4], h[5])

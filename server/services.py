@@ -1,0 +1,84 @@
+"""The long-lived services the app's lifespan starts, and what the routes share to reach them."""
+
+from __future__ import annotations
+
+import asyncio
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeVar
+
+from fastapi import HTTPException, Request, WebSocket
+
+from server.channel import CommandChannel
+from server.lease import Lease
+from server.loop import LoopStateError, RealTimeLoop
+from server.settings import Settings
+from server.state import SnapshotHub, StateCache
+from uvms.errors import UVMSError
+
+if TYPE_CHECKING:
+    from server.runs import RunManager
+    from server.scene import Scene
+
+T = TypeVar("T")
+
+ACTION_TIMEOUT = 30.0  # s a handler waits for the loop to run its action (a long single-step run)
+
+
+@dataclass
+class Services:
+    """Everything the routes use, built and torn down by the lifespan."""
+
+    settings: Settings
+    loop: RealTimeLoop
+    channel: CommandChannel
+    lease: Lease
+    cache: StateCache
+    hub: SnapshotHub
+    scene: Scene | None = None
+    runs: RunManager | None = None
+    settings_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+
+
+def services(request: Request) -> Services:
+    """FastAPI dependency: the app's services."""
+    return request.app.state.services
+
+
+def ws_services(websocket: WebSocket) -> Services:
+    """The same for WebSocket routes."""
+    return websocket.app.state.services
+
+
+def error(status: int, loc: list[str | int], msg: str, kind: str = "value_error") -> HTTPException:
+    """An HTTPException whose body has the same shape as a request validation error."""
+    return HTTPException(status, detail=[{"loc": loc, "msg": msg, "type": kind}])
+
+
+def uvms_error_loc(exc: UVMSError, prefix: list[str | int]) -> tuple[list[str | int], str]:
+    """Split a library message "a.b.c: what" into (prefix + [a, b, c], what)."""
+    text = str(exc)
+    head, sep, rest = text.partition(": ")
+    if not sep or " " in head:
+        return prefix, text
+    parts: list[str | int] = [p for p in head.split(".") if p != "control"]
+    return prefix + parts, rest
+
+
+async def await_action(future: Future[T], loc: list[str | int] | None = None) -> T:
+    """Wait for a loop action and turn its failure into the right HTTP answer.
+
+    Raises:
+        HTTPException: 409 if the loop's state forbids the action, 422 for a library input error
+            (located under ``loc``), 503 if the loop did not answer in time.
+    """
+    try:
+        return await asyncio.wait_for(asyncio.wrap_future(future), ACTION_TIMEOUT)
+    except LoopStateError as exc:
+        raise HTTPException(409, detail=str(exc)) from None
+    except UVMSError as exc:
+        where, msg = uvms_error_loc(exc, loc or ["body"])
+        raise error(422, where, msg) from None
+    except TimeoutError:
+        future.cancel()
+        raise HTTPException(503, detail="the simulation loop did not answer in time") from None

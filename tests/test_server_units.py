@@ -1,0 +1,115 @@
+"""The server's small parts on their own: settings, pacing, the command channel, the lease, scene maths."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pytest
+
+from server.channel import CommandChannel
+from server.lease import Lease, LeaseError
+from server.loop import Pacer
+from server.routes.runs import path_like
+from server.services import uvms_error_loc
+from server.settings import Settings
+from uvms import ConfigError
+
+
+def test_settings_precedence_cli_over_environment_over_default(tmp_path) -> None:
+    env = {
+        "UVMS_PORT": "9001",
+        "UVMS_VISER_PORT": "9002",
+        "UVMS_CONTROL_PERIOD": "0.002",
+        "UVMS_RUNS_DIR": str(tmp_path),
+    }
+    args = argparse.Namespace(host=None, port=9100, viser_port=None, model=None, duration=5.0)
+    s = Settings.from_sources(args, env)
+    assert (s.port, s.viser_port, s.control_period, s.runs_dir) == (9100, 9002, 0.002, tmp_path)
+    assert s.host == "127.0.0.1" and s.deadman == 0.3
+    with pytest.raises(ConfigError, match="UVMS_CONTROL_PERIOD"):
+        Settings.from_sources(None, {"UVMS_CONTROL_PERIOD": "0.0001"})
+    with pytest.raises(ConfigError, match="--port"):
+        Settings.from_sources(argparse.Namespace(port=70000), {})
+
+
+def test_pacer_keeps_the_schedule_and_resyncs_instead_of_bursting() -> None:
+    p = Pacer(0.01, max_lag=0.02)
+    p._deadline = time.perf_counter() - 0.015  # late, but within max_lag: kept, the next is due at once
+    p.start_tick()
+    assert (p.late, p.overruns) == (1, 0) and p.remaining() < 0
+    p._deadline = time.perf_counter() - 1.0  # a stall: written off, the next tick is a period away
+    p.start_tick()
+    assert p.overruns == 1 and 0.0 < p.remaining() <= 0.01
+    unpaced = Pacer(None)
+    unpaced.start_tick()
+    assert unpaced.remaining() == 0.0
+
+
+def test_channel_latest_wins_and_deadman() -> None:
+    ch = CommandChannel(deadman=0.05)
+    assert not np.any(ch.take(time.perf_counter())[0])
+    ch.put(np.ones(6), "world", seq=1)
+    ch.put(2 * np.ones(6), "vehicle", seq=2)
+    twist, frame, seq = ch.take(time.perf_counter())
+    assert twist[0] == 2.0 and frame == "vehicle" and seq == 2
+    twist, _, seq = ch.take(time.perf_counter() + 0.1)
+    assert not np.any(twist) and seq == 2  # expired, still telling which command was last
+    ch.stop()
+    assert ch.take(time.perf_counter())[2] is None
+
+
+def test_channel_actions_run_in_order_and_report_errors() -> None:
+    ch = CommandChannel(deadman=1.0)
+    calls: list[int] = []
+    a = ch.submit(lambda: calls.append(1) or "a")
+    b = ch.submit(lambda: 1 / 0)
+    c = ch.submit(lambda: calls.append(3))
+    c.cancel()
+    assert ch.wake.is_set() and ch.run_actions() == 3
+    assert a.result() == "a" and isinstance(b.exception(), ZeroDivisionError) and calls == [1]
+
+
+def test_lease_claim_force_release_and_notification() -> None:
+    lease = Lease()
+    token, displaced = lease.claim("alice")
+    assert displaced is None
+    told: list[str] = []
+    lease.listen(token, told.append)
+    with pytest.raises(LeaseError) as held:
+        lease.claim("bob")
+    assert held.value.status == 409
+    new, displaced = lease.claim("bob", force=True)
+    assert displaced == "alice" and told and "bob" in told[0]
+    with pytest.raises(LeaseError) as revoked:
+        lease.check(token)
+    assert revoked.value.status == 409
+    with pytest.raises(LeaseError) as unknown:
+        lease.check("whatever")
+    assert unknown.value.status == 403
+    lease.release(new)
+    assert lease.status() == (None, None)
+
+
+def test_library_messages_become_locations_and_paths_are_found() -> None:
+    loc, msg = uvms_error_loc(ConfigError("control.smc.lambda: expected a number > 0.0"), ["body"])
+    assert loc == ["body", "smc", "lambda"] and msg == "expected a number > 0.0"
+    assert uvms_error_loc(ConfigError("something odd happened"), ["body"]) == (["body"], "something odd happened")
+    assert path_like({"input": {"file": "waypoints.csv"}, "x": [1, 2]}, ["o"]) is None
+    assert path_like({"input": {"files": ["a.csv", "../b.csv"]}}, ["o"]) == ["o", "input", "files", 1]
+    assert path_like({"model": "/etc/passwd"}, ["o"]) == ["o", "model"]
+    assert path_like({"m": "C:\\x"}, ["o"]) == ["o", "m"]
+
+
+def test_cylinder_pose_points_z_along_the_segment() -> None:
+    from uvms.quaternion import rotation_matrix
+
+    pytest.importorskip("viser")
+    from server.scene import segment_pose
+
+    rng = np.random.default_rng(0)
+    for a, b in [*rng.normal(size=(20, 2, 3)), (np.zeros(3), np.array([0.0, 0.0, -1.0]))]:
+        mid, q = segment_pose(a, b)
+        assert np.allclose(mid, (a + b) / 2)
+        assert np.allclose(rotation_matrix(q)[:, 2], (b - a) / np.linalg.norm(b - a))

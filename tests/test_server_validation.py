@@ -1,0 +1,189 @@
+"""Every refusal is a 422 naming the field and the limit, and every payload model round-trips."""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Iterator
+from dataclasses import fields
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from pydantic import BaseModel
+from test_server_helpers import claim, make_client
+
+from server import models
+from uvms.control.config import KinematicConfig, SMCConfig, VehicleEventsConfig
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    with make_client(tmp_path_factory.mktemp("runs")) as c:
+        yield c
+
+
+TOKEN = "<token>"
+# (method, path, JSON body or raw text, the field the error must name, a word of its message)
+CASES: list[tuple[str, str, Any, str, str]] = [
+    ("post", "/api/teleop/command", '{"token": "<token>", "twist": [NaN, 0, 0, 0, 0, 0]}', "twist", "finite"),
+    ("post", "/api/teleop/command", '{"token": "<token>", "twist": [0, Infinity, 0, 0, 0, 0]}', "twist", "finite"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0, 0, 0, 0, 0]}, "twist", "6"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 7}, "twist", "6"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": ["a", 0, 0, 0, 0, 0]}, "twist", "number"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [1e9, 0, 0, 0, 0, 0]}, "twist", "100"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "frame": "moon"}, "frame", "tool"),
+    ("post", "/api/teleop/command", {"twist": [0] * 6}, "token", "required"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "seq": -1}, "seq", "0"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "extra": 1}, "extra", "not permitted"),
+    ("post", "/api/teleop/command", "{not json", "body", "JSON"),
+    ("post", "/api/teleop/claim", {"pilot": "x" * 65}, "pilot", "64"),
+    ("post", "/api/teleop/estop", {"engaged": "maybe"}, "engaged", "boolean"),
+    ("put", "/api/environment/current", {"velocity": [4.0, 4.0, 0.0]}, "velocity", "5"),
+    ("put", "/api/environment/current", {"velocity": [0.0, 0.0]}, "velocity", "3"),
+    ("put", "/api/environment/current", '{"velocity": [NaN, 0, 0]}', "velocity", "finite"),
+    ("put", "/api/environment/current", {"velocity": [6.0, 0.0, 0.0]}, "velocity", "5"),
+    ("post", "/api/sim/step", {"count": 0}, "count", "1"),
+    ("post", "/api/sim/step", {"count": 1001}, "count", "1000"),
+    ("put", "/api/sim/speed", {"factor": 0.01}, "factor", "0.1"),
+    ("put", "/api/sim/speed", {"factor": 1000}, "factor", "100"),
+    ("put", "/api/sim/speed", {"factor": "fast"}, "factor", "max"),
+    ("patch", "/api/control/settings", {"smc": {"lamda": 1.0}}, "lamda", "not permitted"),
+    ("patch", "/api/control/settings", {"smc": {"lambda": -1.0}}, "lambda", "> 0"),
+    ("patch", "/api/control/settings", {"smc": {"Kd": [1.0] * 11}}, "Kd", "12"),
+    ("patch", "/api/control/settings", {"kinematic": {"max_ee_speed": 0.0}}, "max_ee_speed", "> 0"),
+    ("patch", "/api/control/settings", {"kinematic": {"joint_weight_decay": 1.5}}, "joint_weight_decay", "(0, 1)"),
+    ("patch", "/api/control/settings", {"vehicle_events": {"psi_i_deg": 60.0}}, "psi_s_deg", "psi_i_deg <"),
+    ("patch", "/api/control/settings", {"vehicle_events": {"wi_radius": 3.0}}, "wi_radius", "inside W_s"),
+    ("patch", "/api/control/settings", '{"smc": {"c": Infinity}}', "c", "finite"),
+    ("post", "/api/runs", {"scenario": "../../etc/passwd"}, "scenario", "pattern"),
+    ("post", "/api/runs", {"scenario": "no-such-scenario"}, "scenario", "unknown scenario"),
+    ("post", "/api/runs", {"scenario": "thesis-4.2-smc", "overrides": {"duration": -1}}, "overrides", "duration"),
+    ("post", "/api/runs", {"scenario": "thesis-4.2-smc", "overrides": {"model": "/etc/x.toml"}}, "model", "path"),
+    ("post", "/api/runs", {"scenario": "thesis-4.2-smc", "overrides": {"nonsense": 1}}, "overrides", "nonsense"),
+]
+
+
+@pytest.mark.parametrize(("method", "path", "body", "field", "word"), CASES)
+def test_bad_input_is_a_422_naming_the_field(
+    client: TestClient, method: str, path: str, body: Any, field: str, word: str
+) -> None:
+    token = claim(client)
+    if isinstance(body, str):
+        kwargs: dict[str, Any] = {
+            "content": body.replace(TOKEN, token),
+            "headers": {"content-type": "application/json"},
+        }
+    else:
+        kwargs = {"json": {k: token if v == TOKEN else v for k, v in body.items()}}
+    r = client.request(method.upper(), path, **kwargs)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert any(field in map(str, d["loc"]) and word.lower() in d["msg"].lower() for d in detail), detail
+    assert client.get("/api/health").json()["loop_alive"] is True
+
+
+def test_settings_models_cover_every_library_setting() -> None:
+    for model, config in (
+        (models.SMCSettings, SMCConfig),
+        (models.KinematicSettings, KinematicConfig),
+        (models.VehicleEventsSettings, VehicleEventsConfig),
+    ):
+        names = {f.alias or n for n, f in model.model_fields.items()}
+        library = {"lambda" if f.name == "lam" else f.name for f in fields(config)} - {"workspace_mesh"}
+        assert names == library, model.__name__
+        patch = getattr(models, model.__name__.replace("Settings", "Patch"))
+        assert set(patch.model_fields) == set(model.model_fields)
+
+
+STATE = {
+    "tick": 3, "t": 0.024, "wall": 0.03, "xi": [0.0] * 3 + [1.0] + [0.0] * 9, "zeta": [0.0] * 12, "xi_d": [0.0] * 13,
+    "ee_position": [1.4, 0.0, 0.07], "ee_quaternion": [1.0, 0.0, 0.0, 0.0], "ee_position_desired": [1.4, 0.0, 0.07],
+    "ee_quaternion_desired": [1.0, 0.0, 0.0, 0.0], "ee_position_vehicle": [1.4, 0.0, 0.07], "inside_ws": True,
+    "in_wi": False, "ws_signed_distance": 0.1, "linear_mode": "still", "angular_mode": "following",
+    "linear_reason": "inside W_i", "angular_reason": "", "psi_be": 0.1, "tau": [1.0] * 12,
+    "tau_saturated": [False] * 12, "joint_limit_margin": [0.5] * 6, "command": [0.0] * 6, "command_clipped": False,
+    "command_seq": None, "current": [0.4, 0.1, 0.0], "estop": False, "paused": False, "diverged": False,
+    "reason": "", "loop": {
+        "target_rate": 125.0, "rate": 124.9, "tick_p50_ms": 0.2, "tick_p99_ms": 0.5, "tick_max_ms": 1.0,
+        "overruns": 0, "late": 0, "ticks": 3, "speed": 1.0,
+    },
+}  # fmt: skip
+SMC = {
+    "lambda": 6.0, "c": 16.0, "Kq": [10.0] * 6, "Kd": [10.0] * 12, "Ks": [50.0] * 12, "boundary_layer": 0.9,
+    "estimate_scale": {"M": 0.9, "C": 1.2, "D": 1.3, "N": 0.75, "Xi": 0.0}, "tau_limit": None,
+}  # fmt: skip
+KINEMATIC = {
+    "vehicle_weight": 4000.0, "joint_weight_decay": 0.97, "filter_zeta_d": False,
+    "zeta_filter_time_constants": [0.1] * 12, "damping_threshold": 0.02, "damping_max": 0.05,
+    "max_ee_speed": 0.5, "max_ee_rate": 0.5, "joint_margin": 0.02, "clik_gain": 2.0,
+    "clik_max_error": [0.02, 0.035], "singularity_threshold": 0.3,
+}  # fmt: skip
+VEHICLE = {
+    "ws_center": [1.35, 0.0, -0.2], "wi_radius": 0.13, "psi_i_deg": 10.0, "psi_s_deg": 50.0, "k_lin": 0.4,
+    "k_ang": 0.05, "k_roll_pitch": [1.0, 1.0], "reference_filter_time_constants": [1.0] * 6,
+    "velocity_limit": [2.0] * 6, "acceleration_limit": [0.0] * 6,
+}  # fmt: skip
+RUN = {
+    "id": "0" * 32, "scenario": "thesis-4.2-smc", "overrides": {"duration": 1.0}, "status": "done", "progress": 1.0,
+    "created": 1.0, "started": 2.0, "finished": 3.0, "metrics": {"diverged": False}, "error": None,
+    "files": ["metrics.json"],
+}  # fmt: skip
+EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
+    models.ErrorItem: {"loc": ["body", "twist", 0], "msg": "Input should be a finite number", "type": "finite_number"},
+    models.ErrorResponse: {"detail": [{"loc": ["body"], "msg": "m", "type": "t"}]},
+    models.ClaimRequest: {"pilot": "alice", "force": True},
+    models.ClaimResponse: {"token": "abc", "pilot": "alice", "took_over_from": "bob"},
+    models.ReleaseRequest: {"token": "abc"},
+    models.LeaseStatus: {"held": True, "pilot": "alice", "held_for": 2.5},
+    models.TwistMessage: {"twist": [0.1, 0, 0, 0, 0, -0.2], "frame": "vehicle", "seq": 4},
+    models.TeleopCommand: {"twist": [0.1, 0, 0, 0, 0, 0], "frame": "world", "seq": None, "token": "abc"},
+    models.CommandAck: {
+        "seq": 1,
+        "twist": [0.5, 0, 0, 0, 0, 0],
+        "frame": "tool",
+        "clipped": True,
+        "max_ee_speed": 0.5,
+        "max_ee_rate": 0.5,
+        "estop": False,
+    },
+    models.LeaseRevoked: {"reason": "taken over by 'bob'"},
+    models.WsError: {"status": 422, "detail": [{"loc": ["body", "twist"], "msg": "m", "type": "too_short"}]},
+    models.EstopRequest: {"engaged": False},
+    models.EstopStatus: {"engaged": True},
+    models.LoopStats: STATE["loop"],
+    models.SimStatus: {"t": 1.0, "paused": True, "diverged": True, "reason": "blew up", "speed": None},
+    models.StepRequest: {"count": 10},
+    models.SpeedRequest: {"factor": "max"},
+    models.CurrentRequest: {"velocity": [0.4, 0.1, 0.0]},
+    models.CurrentState: {"velocity": [0.4, 0.1, 0.0]},
+    models.StateSnapshot: STATE,
+    models.Health: {"status": "ok", "loop_alive": True, "scene": True, "viser_port": 8080, "t": 1.0},
+    models.EstimateScale: SMC["estimate_scale"],
+    models.SMCSettings: SMC,
+    models.KinematicSettings: KINEMATIC,
+    models.VehicleEventsSettings: VEHICLE,
+    models.ControlSettings: {"control_period": 0.008, "smc": SMC, "kinematic": KINEMATIC, "vehicle_events": VEHICLE},
+    models.EstimateScalePatch: {"M": 1.0},
+    models.SMCPatch: {"lambda": 3.0, "tau_limit": None},
+    models.KinematicPatch: {"max_ee_speed": 0.3},
+    models.VehicleEventsPatch: {"ws_center": [1.3, 0.0, -0.2]},
+    models.ControlSettingsPatch: {"smc": {"c": 10.0}, "vehicle_events": {"k_lin": 0.5}},
+    models.ScenarioInfo: {"name": "thesis-4.2-smc", "file": "thesis-4.2-smc.toml"},
+    models.ScenarioList: {"scenarios": [{"name": "a", "file": "a.toml"}]},
+    models.RunRequest: {"scenario": "thesis-4.2-smc", "overrides": {"control": {"smc": {"lambda": 5.0}}}},
+    models.RunInfo: RUN,
+    models.RunList: {"runs": [RUN]},
+}
+
+
+def test_every_payload_model_round_trips() -> None:
+    payloads = {
+        obj for _, obj in inspect.getmembers(models, inspect.isclass)
+        if issubclass(obj, models.Payload) and obj is not models.Payload
+    }  # fmt: skip
+    assert payloads == set(EXAMPLES), "every payload model needs an example here"
+    for model, example in EXAMPLES.items():
+        obj = model.model_validate(example)
+        text = obj.model_dump_json(by_alias=True)
+        assert model.model_validate_json(text) == obj, model.__name__
+        assert model.model_validate(obj.model_dump(by_alias=True)) == obj, model.__name__
