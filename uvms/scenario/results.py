@@ -164,7 +164,8 @@ def build(out: Path, runs_dir: Path, jobs: int | None = None) -> Path:
         a = dict(np.load(Path(runs_dir) / name / "timeseries.npz"))
         thesis = THESIS.get(name, "(our own scenario)")
         why = WHY.get(name, _variant_note(name))
-        lines.append(f"| `{name}` | {thesis} | {observations(name, a, m)} | {why} |")
+        cells = (thesis, observations(name, a, m), why)
+        lines.append(f"| `{name}` | " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     lines += [
         "",
         "## Speed",
