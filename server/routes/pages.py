@@ -1,34 +1,45 @@
-"""The landing page: where the API documentation and the 3D scene are (the pilot's console comes later)."""
+"""The pilot's web console (``/``), the runs page (``/runs``) and their static files (``/web/...``)."""
 
 from __future__ import annotations
 
-import html
-from typing import Annotated
+from pathlib import Path
 
-from fastapi import APIRouter, Depends, Request
-from fastapi.responses import HTMLResponse
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse, Response
+from fastapi.staticfiles import StaticFiles
 
-from server.services import Services, services
+import server
+
+# web/ sits next to server/ in the repository; a wheel may ship it inside the package instead
+_PACKAGE = Path(server.__file__).resolve().parent
+WEB_DIR = _PACKAGE / "web" if (_PACKAGE / "web").is_dir() else _PACKAGE.parent / "web"
 
 router = APIRouter(tags=["pages"])
 
 
-@router.get("/", response_class=HTMLResponse, include_in_schema=False)
-def index(request: Request, svc: Annotated[Services, Depends(services)]) -> str:
-    """A minimal page linking the API docs and the viser scene."""
-    scene = "<p>The 3D scene is off (UVMS_VISER=0).</p>"
-    if svc.scene is not None:
-        # the scene is on the same host as this page, on its own port
-        url = html.escape(f"http://{request.url.hostname}:{svc.scene.port}/")
-        scene = f'<p>3D scene (viser): <a href="{url}">{url}</a></p>'
-    return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>uvms simulator</title>
-<style>body{{font-family:system-ui,sans-serif;max-width:40em;margin:3em auto;line-height:1.5}}</style></head>
-<body><h1>uvms: underwater vehicle-manipulator simulator</h1>
-<p>The simulation is running. The API is documented at <a href="/docs">/docs</a>
-(OpenAPI schema: <a href="/openapi.json">/openapi.json</a>); the state is at
-<a href="/api/state">/api/state</a>.</p>
-{scene}
-<p>To drive: <code>POST /api/teleop/claim</code>, then stream twists to
-<code>/api/teleop/ws?token=...</code> or <code>POST /api/teleop/command</code>.</p>
-</body></html>"""
+def _page(name: str) -> FileResponse:
+    # no-cache: a pilot reloading after an upgrade must not drive with a stale console
+    return FileResponse(WEB_DIR / name, media_type="text/html", headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/", response_class=FileResponse, include_in_schema=False)
+def index() -> FileResponse:
+    """The pilot's console: the 3D scene, the controls and the HUD (it links /docs and /api/state)."""
+    return _page("index.html")
+
+
+@router.get("/runs", response_class=FileResponse, include_in_schema=False)
+def runs_page() -> FileResponse:
+    """Stored scenario runs with their metrics and plots, and a form to start one."""
+    return _page("runs.html")
+
+
+# A router's mounts are dropped by ``app.include_router``, so the static files are served by a
+# route that hands the path to StaticFiles (which refuses anything outside WEB_DIR).
+_static = StaticFiles(directory=WEB_DIR, check_dir=False)
+
+
+@router.get("/web/{path:path}", include_in_schema=False)
+async def web_file(path: str, request: Request) -> Response:
+    """A file of the console (scripts, styles); 404 outside web/."""
+    return await _static.get_response(path, request.scope)

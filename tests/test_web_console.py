@@ -1,0 +1,281 @@
+"""The pilot's web console in a real browser (Debian's chromium via Playwright) against `uvms serve`."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+if not CHROMIUM.exists():
+    pytest.skip("the browser tests need Debian's chromium at /usr/bin/chromium", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a test dependency")
+
+ROOT = Path(__file__).resolve().parent.parent
+ARTIFACTS = ROOT / "test-artifacts"  # git-ignored; CI keeps it
+STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
+WAIT = 30.0  # s: generous bound of every event-based wait
+CHROME_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    env = {**os.environ, "UVMS_RUNS_DIR": str(tmp_path_factory.mktemp("runs")), "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    url, seen = None, []
+    end = time.monotonic() + STARTUP
+    while url is None and time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        seen.append(line)
+        if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
+            url = m.group(1)
+    if url is None:
+        proc.kill()
+        pytest.fail("uvms serve did not start:\n" + "".join(seen))
+    threading.Thread(target=lambda: seen.extend(proc.stdout), daemon=True).start()  # type: ignore[arg-type]
+    yield url
+    proc.terminate()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROME_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def http(base: str) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=base, timeout=WAIT) as client:
+        client.post("/api/teleop/estop", json={"engaged": False})
+        client.post("/api/sim/reset")
+        yield client
+
+
+def _open_console(browser: Any, base: str, scene: bool) -> Iterator[tuple[Any, list[str]]]:
+    """The console at 1280x720 and the console errors of the page itself (not of the viser frame)."""
+    page = browser.new_page(viewport={"width": 1280, "height": 720})
+    errors: list[str] = []
+    page.on("console", lambda m: m.type == "error" and _ours(m, base) and errors.append(m.text))
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(base + ("/" if scene else "/?scene=0"))
+    page.wait_for_selector("#link.ok", timeout=WAIT * 1000)  # the state stream is live
+    yield page, errors
+    if page.is_enabled("#release"):
+        page.click("#release")
+        page.wait_for_selector("#claim:enabled", timeout=WAIT * 1000)
+    page.close()
+
+
+@pytest.fixture
+def console_with_scene(browser: Any, base: str, http: httpx.Client) -> Iterator[tuple[Any, list[str]]]:
+    yield from _open_console(browser, base, scene=True)
+
+
+@pytest.fixture
+def console(browser: Any, base: str, http: httpx.Client) -> Iterator[tuple[Any, list[str]]]:
+    """Without the 3D scene: its software WebGL would take both cores of a small CI machine away
+    from the simulation under test."""
+    yield from _open_console(browser, base, scene=False)
+
+
+def _ours(msg: Any, base: str) -> bool:
+    url = (msg.location or {}).get("url", "")
+    return not url or url.startswith(base)
+
+
+def _claim(page: Any) -> None:
+    page.click("#claim")
+    page.wait_for_selector("#teleop-link.ok", timeout=WAIT * 1000)
+
+
+def _ee(http: httpx.Client) -> list[float]:
+    return http.get("/api/state").json()["ee_position"]
+
+
+def _wait_for(what: str, ok: Callable[[], Any]) -> Any:
+    end = time.monotonic() + WAIT
+    while time.monotonic() < end:
+        if value := ok():
+            return value
+        time.sleep(0.05)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def _moved(http: httpx.Client, start: list[float], axis: int, sign: float, by: float = 2e-3) -> Callable[[], bool]:
+    return lambda: sign * (_ee(http)[axis] - start[axis]) > by
+
+
+def _stopped_by_page(page: Any, http: httpx.Client) -> None:
+    """The command is zero, and it was the page's own zero message (not the server's deadman) that zeroed it."""
+    last = page.evaluate("window.uvmsConsole.ui.seq")
+
+    def zeroed() -> bool:
+        s = http.get("/api/state").json()
+        return s["command_seq"] is not None and s["command_seq"] >= last and not any(s["command"])
+
+    _wait_for("the page's zero command", zeroed)
+
+
+def test_console_loads_without_errors_and_fits_720p(console_with_scene: tuple[Any, list[str]], tmp_path: Path) -> None:
+    page, errors = console_with_scene
+    assert page.title() == "uvms pilot console"
+    page.wait_for_function("document.getElementById('scene').src.includes(':')", timeout=WAIT * 1000)
+    scene_url = page.evaluate("document.getElementById('scene').src")
+    frame = _wait_for("the scene's frame", lambda: next((f for f in page.frames if f.url == scene_url), None))
+    frame.wait_for_selector("canvas", timeout=WAIT * 1000)  # the screenshot shows the scene
+    page.wait_for_function("document.getElementById('h-depth').textContent.endsWith(' m')", timeout=WAIT * 1000)
+    size = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.scrollHeight]")
+    assert size[0] <= 1280 and size[1] <= 720, "the console scrolls at 1280x720"
+    for panel in ("#controls", "#hud"):
+        box = page.locator(panel).bounding_box()
+        assert box is not None and box["y"] + box["height"] <= 720
+    assert "W / S" in page.inner_text("#controls")  # the key map is on screen
+    ARTIFACTS.mkdir(exist_ok=True)
+    png = page.screenshot()
+    (tmp_path / "web-screenshot.png").write_bytes(png)
+    (ARTIFACTS / "web-screenshot.png").write_bytes(png)
+    assert errors == []
+
+
+def test_keyboard_drives_and_release_stops(console: tuple[Any, list[str]], http: httpx.Client) -> None:
+    page, errors = console
+    page.select_option("#frame", "world")
+    _claim(page)
+    start = _ee(http)
+    page.keyboard.down("w")
+    _wait_for("the end effector to move +x", _moved(http, start, 0, 1.0))
+    page.keyboard.up("w")
+    _stopped_by_page(page, http)
+    assert errors == []
+
+
+def test_command_without_control_is_explained(console: tuple[Any, list[str]]) -> None:
+    page, _ = console
+    page.keyboard.down("w")
+    page.wait_for_function("document.getElementById('message').textContent.includes('Not holding control')")
+    page.keyboard.up("w")
+
+
+def test_joystick_drag_in_vehicle_frame(console: tuple[Any, list[str]], http: httpx.Client) -> None:
+    page, errors = console
+    xi = http.get("/api/state").json()["xi"]
+    assert abs(xi[3]) > 0.999, "the vehicle starts level at yaw 0"  # Q_0b = [1, 0, 0, 0]
+    assert page.evaluate("document.getElementById('scene').src") == "about:blank"  # ?scene=0
+    page.select_option("#frame", "vehicle")
+    _claim(page)
+    box = page.locator("#stick-lin").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    start = _ee(http)
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx, cy - box["height"] / 2, steps=5)  # stick up: +x of F_b
+    _wait_for("the end effector to move +x", _moved(http, start, 0, 1.0, by=5e-3))
+    now = _ee(http)
+    assert now[0] - start[0] > abs(now[1] - start[1]), "moved along x, not y"
+    page.mouse.up()  # springs back to centre and sends zero
+    page.wait_for_function("window.uvmsConsole.ui.sticks.lin[0] === 0 && window.uvmsConsole.ui.sticks.lin[1] === 0")
+    _stopped_by_page(page, http)
+    assert errors == []
+
+
+def test_estop_zeroes_the_command(console: tuple[Any, list[str]], http: httpx.Client) -> None:
+    page, errors = console
+    page.select_option("#frame", "world")
+    _claim(page)
+    page.keyboard.down("r")
+    _wait_for("a command", lambda: any(http.get("/api/state").json()["command"]))
+    page.keyboard.press("Space")
+    page.keyboard.up("r")
+    _wait_for("the e-stop", lambda: (s := http.get("/api/state").json())["estop"] and not any(s["command"]))
+    page.wait_for_selector("#estop.engaged", timeout=WAIT * 1000)
+    page.keyboard.down("w")  # refused by the page, which says why
+    page.wait_for_function("document.getElementById('message').textContent.includes('E-stop engaged')")
+    page.keyboard.up("w")
+    assert not any(http.get("/api/state").json()["command"])
+    page.click("#estop")  # releases it
+    _wait_for("the e-stop released", lambda: not http.get("/api/teleop/estop").json()["engaged"])
+    page.wait_for_selector("#estop:not(.engaged)", timeout=WAIT * 1000)
+    assert errors == []
+
+
+def test_injected_gamepad_drives(console: tuple[Any, list[str]], http: httpx.Client) -> None:
+    page, errors = console
+    page.select_option("#frame", "world")
+    _claim(page)
+    start = _ee(http)
+    # standard mapping: left stick pushed fully forward (axis 1 is +down), nothing else
+    page.evaluate(
+        """() => window.uvmsGamepad.inject({id: 'fake pad', connected: true, axes: [0, -1, 0, 0],
+             buttons: Array.from({length: 17}, () => ({pressed: false, value: 0}))})"""
+    )
+    page.wait_for_selector("#pad.ok", timeout=WAIT * 1000)
+    _wait_for("the end effector to move +x", _moved(http, start, 0, 1.0))
+    gain = page.evaluate("document.getElementById('gain').selectedIndex")
+    page.evaluate(  # D-pad up: one gain step, on the press only
+        """() => window.uvmsGamepad.inject({id: 'fake pad', connected: true, axes: [0, 0, 0, 0],
+             buttons: Array.from({length: 17}, (_, i) => ({pressed: i === 12, value: i === 12 ? 1 : 0}))})"""
+    )
+    page.wait_for_function(f"document.getElementById('gain').selectedIndex === {gain + 1}")
+    page.evaluate("() => window.uvmsGamepad.inject(null)")
+    page.wait_for_selector("#pad:not(.ok)", timeout=WAIT * 1000)
+    _stopped_by_page(page, http)
+    assert errors == []
+
+
+def test_runs_page_lists_scenarios(browser: Any, base: str) -> None:
+    page = browser.new_page(viewport={"width": 1280, "height": 720})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(base + "/runs")
+    page.wait_for_function("document.querySelectorAll('#scenario option').length > 0", timeout=WAIT * 1000)
+    page.wait_for_selector("#runs tr", timeout=WAIT * 1000)
+    assert httpx.get(base + "/web/console.js").status_code == 200
+    assert httpx.get(base + "/web/../server/app.py").status_code == 404
+    page.close()
+    assert errors == []
+
+
+def test_latched_joystick_keeps_driving_until_zeroed(console: tuple[Any, list[str]], http: httpx.Client) -> None:
+    page, errors = console
+    page.select_option("#frame", "world")
+    page.select_option("#mode", "latched")
+    _claim(page)
+    box = page.locator("#stick-lin").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx, cy - box["height"] / 2, steps=5)
+    page.mouse.up()  # latched: the knob stays, the command keeps being streamed past the deadman
+    start = _ee(http)
+    _wait_for("the end effector to keep moving +x", _moved(http, start, 0, 1.0))
+    assert page.evaluate("window.uvmsConsole.ui.sticks.lin[1]") > 0.5
+    page.click("#stop")
+    _stopped_by_page(page, http)
+    assert errors == []
