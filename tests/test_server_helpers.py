@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +20,61 @@ from server.app import create_app
 from server.settings import Settings
 
 WAIT = 30.0  # s: generous, the machine is shared; nothing here measures speed
+STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class Served:
+    """A running ``uvms serve`` process: its URLs, the process, and everything it printed so far."""
+
+    base: str
+    viser_port: int
+    proc: subprocess.Popen[str]
+    output: list[str] = field(default_factory=list)
+    drain: threading.Thread | None = None
+
+
+@contextmanager
+def served(runs_dir: Path) -> Iterator[Served]:
+    """Start ``uvms serve`` on free loopback ports; stop it (if still running) on exit."""
+    import pytest
+
+    env = {**os.environ, "UVMS_RUNS_DIR": str(runs_dir), "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    base, viser_port, seen = None, None, []
+    end = time.monotonic() + STARTUP
+    while (base is None or viser_port is None) and time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        seen.append(line)
+        if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
+            base = m.group(1)
+        if m := re.search(r"3D scene at http://127\.0\.0\.1:(\d+)/", line):
+            viser_port = int(m.group(1))
+    if base is None or viser_port is None:
+        proc.kill()
+        pytest.fail("uvms serve did not start:\n" + "".join(seen))
+    run = Served(base, viser_port, proc, seen)
+    # keep reading, or a full pipe would block the server on its next log line
+    stdout = proc.stdout
+    run.drain = threading.Thread(target=lambda: seen.extend(stdout), daemon=True)
+    run.drain.start()
+    try:
+        yield run
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
 
 def make_client(runs_dir: Path, **settings: Any) -> TestClient:

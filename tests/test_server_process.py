@@ -3,57 +3,24 @@
 from __future__ import annotations
 
 import json
-import os
-import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import pytest
+from test_server_helpers import Served, served
 from websockets.sync.client import connect
-
-ROOT = Path(__file__).resolve().parent.parent
-STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
-    env = {**os.environ, "UVMS_RUNS_DIR": str(tmp_path_factory.mktemp("runs")), "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    assert proc.stdout is not None
-    base, viser_port, seen = None, None, []
-    end = time.monotonic() + STARTUP
-    while (base is None or viser_port is None) and time.monotonic() < end:
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
-        seen.append(line)
-        if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
-            base = m.group(1)
-        if m := re.search(r"3D scene at http://127\.0\.0\.1:(\d+)/", line):
-            viser_port = int(m.group(1))
-    if base is None or viser_port is None:
-        proc.kill()
-        pytest.fail("uvms serve did not start:\n" + "".join(seen))
-    # keep reading, or a full pipe would block the server on its next log line
-    drain = threading.Thread(target=lambda: seen.extend(proc.stdout), daemon=True)
-    drain.start()
-    yield base, viser_port, proc, seen, drain
-    if proc.poll() is None:
-        proc.kill()
-        proc.wait()
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    with served(tmp_path_factory.mktemp("runs")) as run:
+        yield run
 
 
-def test_serve_drives_over_http_and_websocket(server: tuple) -> None:
-    base, viser_port = server[:2]
+def test_serve_drives_over_http_and_websocket(server: Served) -> None:
+    base, viser_port = server.base, server.viser_port
     http = httpx.Client(base_url=base, timeout=30.0)
     assert http.get("/api/health").json()["loop_alive"] is True
     assert "/docs" in http.get("/").text
@@ -75,8 +42,9 @@ def test_serve_drives_over_http_and_websocket(server: tuple) -> None:
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "twist"]
 
 
-def test_serve_stops_cleanly_on_interrupt(server: tuple) -> None:
-    _, _, proc, seen, drain = server
+def test_serve_stops_cleanly_on_interrupt(server: Served) -> None:
+    proc, seen, drain = server.proc, server.output, server.drain
+    assert drain is not None
     proc.send_signal(signal.SIGINT)
     # uvicorn shuts the app down (lifespan exit), then re-raises the interrupt: the shell's 130
     assert proc.wait(timeout=60) in (0, 130)

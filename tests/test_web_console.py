@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import re
-import subprocess
-import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -14,6 +9,7 @@ from typing import Any
 
 import httpx
 import pytest
+from test_server_helpers import served
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
@@ -22,7 +18,6 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a te
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"  # git-ignored; CI keeps it
-STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
 WAIT = 30.0  # s: generous bound of every event-based wait
 CHROME_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -32,32 +27,8 @@ CHROME_ARGS = [
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    env = {**os.environ, "UVMS_RUNS_DIR": str(tmp_path_factory.mktemp("runs")), "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    assert proc.stdout is not None
-    url, seen = None, []
-    end = time.monotonic() + STARTUP
-    while url is None and time.monotonic() < end:
-        line = proc.stdout.readline()
-        if not line and proc.poll() is not None:
-            break
-        seen.append(line)
-        if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
-            url = m.group(1)
-    if url is None:
-        proc.kill()
-        pytest.fail("uvms serve did not start:\n" + "".join(seen))
-    threading.Thread(target=lambda: seen.extend(proc.stdout), daemon=True).start()  # type: ignore[arg-type]
-    yield url
-    proc.terminate()
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    with served(tmp_path_factory.mktemp("runs")) as run:
+        yield run.base
 
 
 @pytest.fixture(scope="module")
