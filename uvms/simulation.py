@@ -26,9 +26,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from uvms.control import kinematic, smc, vehicle
+from uvms import kinematics
+from uvms.control import governor, kinematic, smc, vehicle
 from uvms.control.config import ControlConfig
-from uvms.dynamics import chain
+from uvms.dynamics import chain, total
 from uvms.errors import CommandError
 from uvms.integrator import integrate
 from uvms.model import Model, load_model
@@ -104,6 +105,7 @@ class LoopState:
     current: np.ndarray
     pq_cmd: np.ndarray
     tau: np.ndarray = field(default_factory=lambda: np.zeros(12))
+    z: np.ndarray = field(default_factory=lambda: np.zeros(12))
 
 
 def tool_twist(
@@ -200,6 +202,14 @@ class Simulation:
         self._w_vehicle = np.full(6, kc.vehicle_weight)
         self._q_lo = self.model.q_min + kc.joint_margin
         self._q_hi = self.model.q_max - kc.joint_margin
+        self._q_rate = kc.joint_rate_limit if kc.joint_rate_limit > 0.0 else np.inf
+        self._q_accel = kc.joint_accel_limit if kc.joint_accel_limit > 0.0 else np.inf
+        # the reference's acceleration bound: the vehicle's (nu_d already obeys it), the joints'
+        self._zeta_step = config.dt * np.concatenate([2.0 * vc.acceleration_limit, np.full(6, self._q_accel)])
+        self._governor_limits = np.array([
+            kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
+            math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle,
+        ])  # fmt: skip
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, xi0: np.ndarray | None = None) -> Telemetry:
@@ -277,33 +287,53 @@ class Simulation:
         dt = cfg.dt
         g_be_d = self._g_be_d
         R_0b_d = rotation_matrix(st.xi_d[3:7])
-        V, clipped = tool_twist(
-            np.zeros(6) if ee_twist is None or self.estop else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
+        # the arm is resolved at the measured vehicle pose (compensate_vehicle) or at xi_d (thesis)
+        if kc.compensate_vehicle:
+            R_0b = rotation_matrix(st.xi[3:7])
+            g_0e_k = np.empty((4, 4))
+            g_0e_k[0:3, 0:3] = R_0b @ g_be_d[0:3, 0:3]
+            g_0e_k[0:3, 3] = st.xi[0:3] + R_0b @ g_be_d[0:3, 3]
+            g_0e_k[3] = (0.0, 0.0, 0.0, 1.0)
+        else:
+            R_0b, g_0e_k = R_0b_d, self._g_0e_d
+        V_in, clipped = tool_twist(
+            np.zeros(6) if ee_twist is None or self.estop else ee_twist, frame, R_0b, g_be_d[0:3, 0:3],
             (kc.max_ee_speed, kc.max_ee_rate),
         )  # fmt: skip
+        V, limited = self._govern(V_in, R_0b, g_be_d)
 
-        # kinematic control at the reference configuration (3.2), held to the commanded pose
+        # kinematic control (3.2), held to the commanded pose
         pq_cmd = st.pq_cmd.copy()
         V_ref = np.empty(6)
-        kinematic.clik(pq_cmd, self._g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
+        kinematic.clik(pq_cmd, g_0e_k, V, kc.clik_gain, kc.clik_max_error, V_ref)
         events = vehicle.command(
             st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt, hold=self.estop
         )
         weights = kinematic.update_weights(st.weights, st.xi_d[7:13], m.q_min, m.q_max, self._decay)
-        J = m.ee_jacobian(st.xi_d)
+        J = kinematics.ee_jacobian(m, self._data, st.xi_d)  # body Jacobian: depends on q only
         w = np.concatenate([self._w_vehicle * kinematic.arm_dexterity(J, kc.singularity_threshold), weights.w_joint])
         J_pinv, _ = kinematic.weighted_pinv(J, w, kc.damping_threshold, kc.damping_max)
-        zeta_cmd, task_scale = kinematic.resolve(J, J_pinv, V_ref, events.nu_d, cfg.vehicle.velocity_limit)
+        V_task = V_ref
+        if kc.compensate_vehicle and not cfg.kinematic_only:
+            # the joints take up what the measured vehicle twist differs from its reference
+            V_task = V_ref - J[:, 0:6] @ (st.zeta[0:6] - st.zeta_d[0:6])
+        lo, hi = np.empty(12), np.empty(12)
+        kinematic.rate_bounds(
+            st.xi_d[7:13], self._q_lo, self._q_hi, cfg.vehicle.velocity_limit, self._q_rate, self._q_accel, lo, hi
+        )
+        zeta_cmd, task_scale = kinematic.resolve(J, J_pinv, V_task, events.nu_d, lo, hi)
         if kc.filter_zeta_d:
             T = kc.zeta_filter_time_constants
             zeta_d_dot = (zeta_cmd - st.zeta_d) / T
             zeta_d = zeta_cmd + np.exp(-dt / T) * (st.zeta_d - zeta_cmd)
         else:
             # the reference's own rate over the period: a deterministic signal, not a measurement
-            zeta_d_dot = (zeta_cmd - st.zeta_d) / dt
-            zeta_d = zeta_cmd
+            zeta_d = np.clip(zeta_cmd, st.zeta_d - self._zeta_step, st.zeta_d + self._zeta_step)
+            zeta_d_dot = (zeta_d - st.zeta_d) / dt
         xi_d_next = kinematic.integrate_reference(st.xi_d, zeta_d, dt)
         kinematic.clamp_joints(xi_d_next, zeta_d, self._q_lo, self._q_hi)
+        if not cfg.kinematic_only:
+            kinematic.leash(xi_d_next, st.xi, kc.vehicle_leash[0], kc.vehicle_leash[1])
         pq_next = np.empty(7)
         kinematic.se3_step(pq_cmd, V, dt, pq_next)
 
@@ -313,11 +343,11 @@ class Simulation:
             xi_next, zeta_next = xi_d_next.copy(), zeta_d.copy()
             stop = self._no_stop
         else:
-            tau, saturated, xi_next, zeta_next, stop = self._control_and_plant(st, zeta_d, zeta_d_dot)
+            tau, saturated, xi_next, zeta_next, stop, z = self._control_and_plant(st, zeta_d, zeta_d_dot)
 
         self._state = LoopState(
             t=st.t + dt, xi=xi_next, zeta=zeta_next, xi_d=xi_d_next, zeta_d=zeta_d, zeta_d_dot=zeta_d_dot,
-            weights=weights, events=events, current=st.current, pq_cmd=pq_next, tau=tau,
+            weights=weights, events=events, current=st.current, pq_cmd=pq_next, tau=tau, z=z,
         )  # fmt: skip
         self._telemetry = self._make_telemetry(V, clipped, task_scale, saturated, stop, w)
         return self._telemetry
@@ -339,24 +369,46 @@ class Simulation:
             arrays.append(a)
         xi_d, zeta_d, zeta_d_dot = arrays
         st = LoopState(**{**st.__dict__, "xi_d": xi_d, "zeta_d": zeta_d, "zeta_d_dot": zeta_d_dot})
-        tau, saturated, xi_next, zeta_next, stop = self._control_and_plant(st, zeta_d, zeta_d_dot)
+        tau, saturated, xi_next, zeta_next, stop, z = self._control_and_plant(st, zeta_d, zeta_d_dot)
         self._state = LoopState(
-            **{**st.__dict__, "t": st.t + self.config.dt, "xi": xi_next, "zeta": zeta_next, "tau": tau}
+            **{**st.__dict__, "t": st.t + self.config.dt, "xi": xi_next, "zeta": zeta_next, "tau": tau, "z": z}
         )
         w = np.concatenate([self._w_vehicle, st.weights.w_joint])
         self._telemetry = self._make_telemetry(np.zeros(6), False, 1.0, saturated, stop, w)
         return self._telemetry
 
+    def _govern(self, V_in: np.ndarray, R_0b: np.ndarray, g_be_d: np.ndarray) -> tuple[np.ndarray, int]:
+        """The pilot's twist through the command governor (``uvms.control.governor``)."""
+        kc, ws, st = self.config.kinematic, self.workspace, self._state
+        if not V_in.any():
+            return V_in, 0
+        p_be = g_be_d[0:3, 3]
+        depth = 0.0 if kc.reach_margin <= 0.0 or ws.contains(p_be) else max(-ws.signed_distance(p_be), 0.0)
+        g_0e = self._telemetry.ee_pose
+        e = kinematic.pose_error(st.pq_cmd, g_0e)
+        R_0e = g_0e[0:3, 0:3]
+        V = np.empty(6)
+        flags = governor.govern(
+            V_in, R_0b, np.ascontiguousarray(g_be_d[0:3, 0:3]), np.ascontiguousarray(p_be), ws.center, depth,
+            st.zeta[0:6], R_0e @ e[0:3], R_0e @ e[3:6], vehicle.psi_be(g_be_d[0:3, 0:3]), self._governor_limits, V,
+        )  # fmt: skip
+        return V, flags
+
     def _control_and_plant(
         self, st: LoopState, zeta_d: np.ndarray, zeta_d_dot: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """SMC at the measured state against (st.xi_d, zeta_d, zeta_d_dot), then the plant over dt."""
         m, cfg = self.model, self.config
         # the estimates are the model's terms at the true current, scaled (thesis 4.2)
-        out = smc.control(m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, st.current)
+        out = smc.control(
+            m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, st.current, st.z, cfg.dt
+        )
         xi_next, zeta_next = integrate(m, st.xi, st.zeta, out.tau, st.current, cfg.dt)
+        zeta_free = zeta_next.copy()
         stop = kinematic.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
-        return out.tau, out.saturated, xi_next, zeta_next, stop
+        if stop.any():
+            zeta_next = hard_stop_impulse(total.mass_matrix(m, self._data, xi_next), zeta_free, zeta_next)
+        return out.tau, out.saturated, xi_next, zeta_next, stop, out.z
 
     def _make_telemetry(
         self,
@@ -386,6 +438,25 @@ class Simulation:
             vehicle.psi_be(g_be_d[0:3, 0:3]), w, np.minimum(q - m.q_min, m.q_max - q),
             V, clipped, task_scale, stop,
         )  # fmt: skip
+
+
+def hard_stop_impulse(M: np.ndarray, zeta: np.ndarray, zeta_stopped: np.ndarray) -> np.ndarray:
+    """The velocity after an inelastic joint stop that conserves the system's momentum, (12,).
+
+    ``zeta_stopped`` is ``zeta`` with the outward rates of the stopped joints zeroed. Zeroing a
+    rate alone would delete the momentum of the arm that hit the stop, and with it the reaction
+    that a real stop passes to the vehicle and the other links; at every period in which the SMC
+    pushes a joint into its stop that would pump momentum into the system (a vehicle driven to
+    metres per second by its own arm). The impulse that enforces the same joint rates is
+    Delta zeta = M^-1 S^T (S M^-1 S^T)^-1 S (zeta_stopped - zeta), S selecting the stopped
+    joints, with M = M_RB + M_A (eq. 2.127): the least-kinetic-energy change (Gauss' principle).
+    """
+    idx = 6 + np.flatnonzero(zeta_stopped[6:12] != zeta[6:12])
+    if idx.size == 0:
+        return zeta_stopped
+    Minv_St = np.linalg.solve(M, np.eye(12)[:, idx])
+    jump = np.linalg.solve(Minv_St[idx], zeta_stopped[idx] - zeta[idx])
+    return zeta + Minv_St @ jump
 
 
 def _pq(g: np.ndarray) -> np.ndarray:

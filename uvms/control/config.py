@@ -32,6 +32,9 @@ class SMCConfig:
         boundary_layer: epsilon of the boundary layer sat(s / epsilon).
         estimate_scale: factors of the estimates M^, C^, D^, N^, Xi^ (section 4.2 robustness test).
         tau_limit: per-axis saturation |tau_i| <= tau_limit [N, N m]; None for none (section 4.3.1).
+        Ki: integral gains of the error in zeta_s, (12,) [1/s] (beyond the thesis; 0 = the thesis'
+            law, which leaves a standing offset in a current). ``uvms.control.smc.control``.
+        integral_limit: bound on K_i z per component, (12,) [m/s, rad/s] (anti-windup).
     """
 
     lam: float = 6.0
@@ -44,6 +47,8 @@ class SMCConfig:
         default_factory=lambda: {"M": 0.9, "C": 1.2, "D": 1.3, "N": 0.75, "Xi": 0.0}
     )
     tau_limit: float | None = None
+    Ki: np.ndarray = field(default_factory=lambda: np.array([1.5, 1.5, 1.5, 2, 2, 2, 5, 5, 5, 5, 5, 5.0]))
+    integral_limit: np.ndarray = field(default_factory=lambda: np.array([0.3] * 3 + [0.1] * 3 + [0.5] * 6))
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,24 @@ class KinematicConfig:
         singularity_threshold: smallest singular value of the arm's Jacobian below which the
             vehicle weights shrink so the vehicle takes over (``kinematic.arm_dexterity``); 0 keeps
             the thesis' constant vehicle weights.
+        compensate_vehicle: resolve the arm at the *measured* vehicle pose and velocity (beyond the
+            thesis, which resolves it at the reference xi_d and so assumes the vehicle tracks
+            perfectly): the light, fast arm then takes up the heavy vehicle's tracking error, and
+            the end effector stays on its command while the vehicle lags. False: the thesis.
+        joint_rate_limit: [rad/s] bound on the reference joint rates; the task is scaled down to
+            respect it (``kinematic.resolve``); 0 = none (the thesis).
+        joint_accel_limit: [rad/s^2] bound on the reference joint accelerations: the rate of
+            zeta_d is clipped, and a joint slows down before its margin
+            (``kinematic.rate_bounds``); 0 = none (the thesis).
+        reach_margin: [m] outside W_s, the end effector's speed away from O_s relative to the
+            vehicle falls to zero at this depth (``uvms.control.governor``); 0 = off (the thesis).
+        psi_margin_deg: [deg] beyond Psi_s, the rate that drives |psi_be| further falls to zero
+            this far out; 0 = off (the thesis).
+        tracking_band: [m, m] the measured end effector lagging the commanded pose by more than
+            the first number scales the command's lagging part down, to zero at the second;
+            tracking_band_angle: the same for the attitude [rad]. [0, 0] = off (the thesis).
+        vehicle_leash: [m, rad] how far the vehicle reference may lead the measured vehicle
+            (``kinematic.leash``; reference anti-windup); 0 = unbounded (the thesis).
     """
 
     vehicle_weight: float = 4000.0
@@ -83,6 +106,14 @@ class KinematicConfig:
     clik_gain: float = 2.0
     clik_max_error: np.ndarray = field(default_factory=lambda: np.array([0.02, 0.035]))
     singularity_threshold: float = 0.3
+    compensate_vehicle: bool = True
+    joint_rate_limit: float = 1.5
+    joint_accel_limit: float = 4.0
+    reach_margin: float = 0.3
+    psi_margin_deg: float = 30.0
+    tracking_band: np.ndarray = field(default_factory=lambda: np.array([0.04, 0.08]))
+    tracking_band_angle: np.ndarray = field(default_factory=lambda: np.array([0.06, 0.12]))
+    vehicle_leash: np.ndarray = field(default_factory=lambda: np.array([0.1, 0.05]))
 
 
 @dataclass(frozen=True)
@@ -99,8 +130,14 @@ class VehicleEventsConfig:
         reference_filter_time_constants: diagonal of A_nu in eq. 3.67 [s], (6,).
         velocity_limit: saturation of nu_s (eq. 3.66), (6,) [m/s, rad/s].
         acceleration_limit: bound on the rate of nu_d, the event-based vehicle velocity reference
-            (6,) [m/s^2, rad/s^2]; infinite (the thesis) by default. Set to what the thrusters can
-            deliver (tau_max / (m + m_A)), the vehicle is never asked to accelerate harder.
+            (6,) [m/s^2, rad/s^2]; 0 = none (the thesis). The default leaves the thrusters room:
+            4000 N on 7960 kg + 30 % added mass gives 0.39 m/s^2, 4000 N m about F_b (CG 1 m
+            behind it) about 0.22 rad/s^2, and the drag and the arm take their share.
+        return_when_idle: Algorithm 1 as the text of 3.2.2 reads it: outside W_s, an end effector
+            that is not moving away from O_s (still, or moving towards it) starts the return to
+            W_i. Line 9 of the printed algorithm (alpha_v >= 0) keeps a released end effector
+            outside W_s in "following" with zero velocity for ever; False reproduces it.
+        idle_speed: [m/s] the speed away from O_s below which an end effector counts as idle.
     """
 
     ws_center: np.ndarray = field(default_factory=lambda: np.array([1.35, 0.0, -0.2]))
@@ -113,7 +150,9 @@ class VehicleEventsConfig:
     k_roll_pitch: np.ndarray = field(default_factory=lambda: np.array([1.0, 1.0]))
     reference_filter_time_constants: np.ndarray = field(default_factory=lambda: np.array([1, 1, 1, 0.9, 0.9, 0.9]))
     velocity_limit: np.ndarray = field(default_factory=lambda: np.array([2, 2, 2, 0.349, 0.349, 0.349]))
-    acceleration_limit: np.ndarray = field(default_factory=lambda: np.full(6, np.inf))
+    acceleration_limit: np.ndarray = field(default_factory=lambda: np.array([0.15, 0.15, 0.15, 0.08, 0.08, 0.08]))
+    return_when_idle: bool = True
+    idle_speed: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -184,7 +223,9 @@ def _plain(obj: Any) -> Any:
 
 
 def _smc(f: Fields, base: SMCConfig) -> SMCConfig:
-    f.reject_unknown({"lambda", "c", "Kq", "Kd", "Ks", "boundary_layer", "estimate_scale", "tau_limit"})
+    f.reject_unknown(
+        {"lambda", "c", "Kq", "Kd", "Ks", "boundary_layer", "estimate_scale", "tau_limit", "Ki", "integral_limit"}
+    )
     scale = dict(base.estimate_scale)
     if f.has("estimate_scale"):
         s = f.sub("estimate_scale")
@@ -204,6 +245,8 @@ def _smc(f: Fields, base: SMCConfig) -> SMCConfig:
         boundary_layer=f.number("boundary_layer", base.boundary_layer, minimum=0.0, strict_min=True),
         estimate_scale=scale,
         tau_limit=tau_limit,
+        Ki=f.vector("Ki", 12, base.Ki, minimum=0.0),
+        integral_limit=f.vector("integral_limit", 12, base.integral_limit, minimum=0.0),
     )
 
 
@@ -227,6 +270,14 @@ def _kinematic(f: Fields, base: KinematicConfig) -> KinematicConfig:
         clik_gain=f.number("clik_gain", base.clik_gain, minimum=0.0),
         clik_max_error=f.vector("clik_max_error", 2, base.clik_max_error, minimum=0.0),
         singularity_threshold=f.number("singularity_threshold", base.singularity_threshold, minimum=0.0),
+        compensate_vehicle=f.boolean("compensate_vehicle", base.compensate_vehicle),
+        joint_rate_limit=f.number("joint_rate_limit", base.joint_rate_limit, minimum=0.0),
+        joint_accel_limit=f.number("joint_accel_limit", base.joint_accel_limit, minimum=0.0),
+        reach_margin=f.number("reach_margin", base.reach_margin, minimum=0.0),
+        psi_margin_deg=f.number("psi_margin_deg", base.psi_margin_deg, minimum=0.0, maximum=180.0),
+        tracking_band=f.vector("tracking_band", 2, base.tracking_band, minimum=0.0),
+        tracking_band_angle=f.vector("tracking_band_angle", 2, base.tracking_band_angle, minimum=0.0),
+        vehicle_leash=_or_inf(f.vector("vehicle_leash", 2, base.vehicle_leash, minimum=0.0)),
     )
 
 
@@ -250,11 +301,12 @@ def _vehicle(f: Fields, base: VehicleEventsConfig) -> VehicleEventsConfig:
             "reference_filter_time_constants", 6, base.reference_filter_time_constants, minimum=1e-6
         ),
         velocity_limit=f.vector("velocity_limit", 6, base.velocity_limit, minimum=0.0),
-        acceleration_limit=_acceleration(f, base.acceleration_limit),
+        acceleration_limit=_or_inf(f.vector("acceleration_limit", 6, base.acceleration_limit, minimum=0.0)),
+        return_when_idle=f.boolean("return_when_idle", base.return_when_idle),
+        idle_speed=f.number("idle_speed", base.idle_speed, minimum=0.0),
     )
 
 
-def _acceleration(f: Fields, base: np.ndarray) -> np.ndarray:
-    """The acceleration limit: six numbers > 0, or 0 for "none" (TOML has no infinity literal in lists)."""
-    a = f.vector("acceleration_limit", 6, base, minimum=0.0)
+def _or_inf(a: np.ndarray) -> np.ndarray:
+    """A vector of bounds with 0 for "none" (TOML has no infinity literal in lists)."""
     return np.where(a == 0.0, np.inf, a)

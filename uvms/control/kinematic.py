@@ -117,16 +117,43 @@ def weighted_pinv(J: np.ndarray, w: np.ndarray, sigma_0: float, mu_max: float) -
 
 
 @njit(cache=True)
+def rate_bounds(
+    q: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray, vehicle_limit: np.ndarray, rate: float, accel: float,
+    lo: np.ndarray, hi: np.ndarray,
+) -> None:  # fmt: skip
+    """Velocity bounds lo, hi (12,) for :func:`resolve`: the vehicle's limit and the joints' braking bound.
+
+    A joint at distance d from its margin may move towards it no faster than sqrt(2 a d) (it can
+    still stop with deceleration a = ``accel``), and never faster than ``rate``: the reference
+    joints glide to their margins instead of hitting them at speed, which would ask the SMC for
+    an unbounded deceleration. ``rate`` or ``accel`` infinite: the thesis (no bound).
+    """
+    for k in range(6):
+        lo[k] = -vehicle_limit[k]
+        hi[k] = vehicle_limit[k]
+    for k in range(6):
+        up = rate
+        down = rate
+        if accel < np.inf:
+            up = min(up, np.sqrt(2.0 * accel * max(q_hi[k] - q[k], 0.0)))
+            down = min(down, np.sqrt(2.0 * accel * max(q[k] - q_lo[k], 0.0)))
+        lo[6 + k] = -down
+        hi[6 + k] = up
+
+
+@njit(cache=True)
 def resolve(
-    J: np.ndarray, J_pinv: np.ndarray, V: np.ndarray, nu_d: np.ndarray, vehicle_limit: np.ndarray
+    J: np.ndarray, J_pinv: np.ndarray, V: np.ndarray, nu_d: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> tuple[np.ndarray, float]:
-    """zeta_d' of eq. 3.48, with the task scaled down if it would exceed the vehicle velocity limit.
+    """zeta_d' of eq. 3.48, with the task scaled down if it would leave the velocity bounds [lo, hi].
 
     The weighted inverse hands the vehicle large velocities when a joint nears its limit (the
-    spike of the thesis' section 4.3.2) or the arm nears a singularity; rather than exceed
-    ``vehicle_limit`` the commanded end-effector twist V is scaled by the largest s in [0, 1] that
-    keeps every vehicle entry inside it (the thesis' own suggestion: reject high end-effector
-    velocities there). Where the null-space part alone is already past a bound, the task may
+    spike of the thesis' section 4.3.2) or the arm nears a singularity; rather than exceed the
+    vehicle's limit the commanded end-effector twist V is scaled by the largest s in [0, 1] that
+    keeps every entry inside its bounds (the thesis' own suggestion: reject high end-effector
+    velocities there). The joint bounds (:func:`rate_bounds`) keep the reference from flipping an
+    elbow through a singularity, where the joint rates grow without bound, and from reaching a
+    joint margin at speed. Where the null-space part alone is already past a bound, the task may
     only not make it worse.
 
     Returns:
@@ -137,17 +164,17 @@ def resolve(
     null = -(J_pinv @ (np.ascontiguousarray(J[:, 0:6]) @ nu_d))
     null[0:6] += nu_d
     s = 1.0
-    for k in range(6):
+    for k in range(12):
         tv, nv = task[k], null[k]
         if tv == 0.0:
             continue
-        hi = max(vehicle_limit[k], nv)
-        lo = min(-vehicle_limit[k], nv)
+        top = max(hi[k], nv)
+        bottom = min(lo[k], nv)
         x = nv + tv
-        if x > hi:
-            s = min(s, (hi - nv) / tv)
-        elif x < lo:
-            s = min(s, (lo - nv) / tv)
+        if x > top:
+            s = min(s, (top - nv) / tv)
+        elif x < bottom:
+            s = min(s, (bottom - nv) / tv)
     return s * task + null, s
 
 
@@ -276,3 +303,49 @@ def clamp_joints(xi: np.ndarray, zeta: np.ndarray, q_lo: np.ndarray, q_hi: np.nd
             zeta[6 + k] = min(zeta[6 + k], 0.0)
             stop[k] = True
     return stop
+
+
+@njit(cache=True)
+def leash(xi_d: np.ndarray, xi: np.ndarray, r_pos: float, r_ang: float) -> bool:
+    """Keep the vehicle reference within r_pos [m] and r_ang [rad] of the measured vehicle, in place.
+
+    Reference anti-windup: when the thrusters saturate, the integral of eq. 3.49 runs away from
+    a vehicle that cannot follow, and the SMC then asks for ever more force on every axis. The
+    reference position is pulled back onto the sphere of radius r_pos about the measured one and
+    the attitude onto the cone of angle r_ang (along the shortest rotation), so the error the SMC
+    sees stays bounded. The arm does not see it: with ``compensate_vehicle`` it is resolved at
+    the measured vehicle pose.
+
+    Returns:
+        Whether the reference was pulled back.
+    """
+    pulled = False
+    d = xi_d[0:3] - xi[0:3]
+    n = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    if n > r_pos:
+        for k in range(3):
+            xi_d[k] = xi[k] + d[k] * (r_pos / n)
+        pulled = True
+    # relative rotation Q_bar * Q_d = [c, v]; its angle is 2 atan2(|v|, |c|)
+    a0, a1, a2, a3 = xi[3], -xi[4], -xi[5], -xi[6]
+    b0, b1, b2, b3 = xi_d[3], xi_d[4], xi_d[5], xi_d[6]
+    c = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    v1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    v2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    v3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    nv = np.sqrt(v1 * v1 + v2 * v2 + v3 * v3)
+    if c < 0.0:
+        c, v1, v2, v3 = -c, -v1, -v2, -v3
+    th = 2.0 * np.arctan2(nv, c)
+    if th > r_ang and nv > 0.0:
+        # Q_d <- Q * exp(r_ang * axis / 2)
+        h = 0.5 * r_ang
+        s = np.sin(h) / nv
+        e0, e1, e2, e3 = np.cos(h), s * v1, s * v2, s * v3
+        q0, q1, q2, q3 = xi[3], xi[4], xi[5], xi[6]
+        xi_d[3] = q0 * e0 - q1 * e1 - q2 * e2 - q3 * e3
+        xi_d[4] = q0 * e1 + q1 * e0 + q2 * e3 - q3 * e2
+        xi_d[5] = q0 * e2 - q1 * e3 + q2 * e0 + q3 * e1
+        xi_d[6] = q0 * e3 + q1 * e2 - q2 * e1 + q3 * e0
+        pulled = True
+    return pulled

@@ -46,6 +46,7 @@ class SMCOutput:
         zeta_s: virtual reference, (12,); zeta_s_dot its rate, (12,).
         error: [x~ in F_0 (3), eps~ (3), q~ (6)], the e of eq. 3.4.
         eta_err: eta~, the scalar part of the attitude error.
+        z: the error integral for the next period, (12,) (zero while ``Ki`` is zero).
     """
 
     tau: np.ndarray
@@ -56,6 +57,7 @@ class SMCOutput:
     zeta_s_dot: np.ndarray
     error: np.ndarray
     eta_err: float
+    z: np.ndarray
 
 
 def virtual_reference(
@@ -65,29 +67,32 @@ def virtual_reference(
     xi_d: np.ndarray,
     zeta_d: np.ndarray,
     zeta_d_dot: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """zeta_s of eq. 3.22, its time derivative, the error e of eq. 3.4 and eta~.
+    z: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """zeta_s of eq. 3.22 (plus the integral term K_i z), its time derivative, the error e and eta~.
 
     Args:
-        gains: lambda, c, K_q.
+        gains: lambda, c, K_q, K_i.
         xi: measured configuration (13,).
         zeta: measured velocity (12,).
         xi_d: reference configuration (13,).
         zeta_d: reference velocity (12,); its vehicle part is the body twist of the desired frame.
         zeta_d_dot: reference acceleration (12,).
+        z: the integral of the error (12,), see :data:`integral_rate`; None for zero.
 
     Returns:
-        (zeta_s, zeta_s_dot, e, eta~).
+        (zeta_s, zeta_s_dot, e, z_dot, eta~).
     """
-    zeta_s, zeta_s_dot, e = np.empty(12), np.empty(12), np.empty(12)
+    zeta_s, zeta_s_dot, e, z_dot = np.empty(12), np.empty(12), np.empty(12), np.empty(12)
     eta_err = _virtual_reference(
-        gains.lam, gains.c, gains.Kq, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e
-    )
-    return zeta_s, zeta_s_dot, e, eta_err
+        gains.lam, gains.c, gains.Kq, gains.Ki, np.zeros(12) if z is None else z,
+        xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot,
+    )  # fmt: skip
+    return zeta_s, zeta_s_dot, e, z_dot, eta_err
 
 
 @njit(cache=True)
-def _virtual_reference(lam, c, Kq, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e):
+def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot):
     R = np.empty((3, 3))
     R_d = np.empty((3, 3))
     rotation(xi[3:7], R)
@@ -126,6 +131,14 @@ def _virtual_reference(lam, c, Kq, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, z
     e[0:3] = x_err
     e[3:6] = eps_err
     e[6:12] = xi_d[7:13] - xi[7:13]
+    # integral action: z_dot is the error in the units of the proportional terms of eq. 3.22
+    # (position error in the desired frame, 2 sign(eta~) eps~, q~), and its rate is exact
+    z_dot[0:3] = R_d.T @ x_err
+    z_dot[3:6] = 2.0 * sgn * eps_err
+    z_dot[6:12] = e[6:12]
+    for r in range(12):
+        zeta_s[r] += Ki[r] * z[r]
+        zeta_s_dot[r] += Ki[r] * z_dot[r]
     return eta_err
 
 
@@ -168,13 +181,22 @@ def control(
     zeta_d: np.ndarray,
     zeta_d_dot: np.ndarray,
     current_estimate: np.ndarray,
+    z: np.ndarray | None = None,
+    dt: float = 0.0,
 ) -> SMCOutput:
     """Control law 3.28 with the model's terms scaled by ``gains.estimate_scale`` as the estimates.
 
     The estimates are evaluated at the measured state with the controller's current estimate;
     sat(s / epsilon) replaces sign(s) (boundary layer), and tau is clipped to +-tau_limit.
+
+    Integral action (beyond the thesis, ``gains.Ki``): zeta_s gains K_i z with z the integral of
+    the error over the periods of length ``dt``. With Xi^ = 0 and the wrong M^, C^, D^ the thesis'
+    law leaves a standing offset in a current (5.5 cm at the end effector, section 4.2); the
+    integral removes it. Anti-windup: a component whose tau is saturated does not integrate
+    further into the saturation, and K_i z is clamped to +-``integral_limit`` [m/s, rad/s].
     """
-    zeta_s, zeta_s_dot, e, eta_err = virtual_reference(gains, xi, zeta, xi_d, zeta_d, zeta_d_dot)
+    z = np.zeros(12) if z is None else z
+    zeta_s, zeta_s_dot, e, z_dot, eta_err = virtual_reference(gains, xi, zeta, xi_d, zeta_d, zeta_d_dot, z)
     parts = total.term_parts(model, data, xi, zeta, current_estimate)
     k = gains.estimate_scale
     scale = np.array([k["M"], k["C"], k["D"], k["N"], k["Xi"]])
@@ -196,4 +218,24 @@ def control(
         saturated,
         s,
     )
-    return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err)
+    z_next = z.copy()
+    _integrate_error(z_next, z_dot, tau_raw, limit, gains.Ki, gains.integral_limit, dt)
+    return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err, z_next)
+
+
+@njit(cache=True)
+def _integrate_error(z, z_dot, tau_raw, limit, Ki, bound, dt):
+    """z += z_dot dt with conditional integration and clamping (anti-windup), in place.
+
+    Growing z_r raises zeta_s,r and so tau_r (through -K_d s and M^ zeta_s_dot); where tau_r is
+    already past the limit in that direction, z_r is frozen.
+    """
+    for r in range(12):
+        if Ki[r] == 0.0:
+            z[r] = 0.0
+            continue
+        dz = z_dot[r] * dt
+        if (tau_raw[r] >= limit and dz > 0.0) or (tau_raw[r] <= -limit and dz < 0.0):
+            continue
+        zmax = bound[r] / Ki[r]
+        z[r] = min(max(z[r] + dz, -zmax), zmax)

@@ -19,6 +19,12 @@ R_be v_0e + p_bs^ w_0b, which we use.
 
 The end-effector velocity in Algorithms 1 and 2 is the commanded one (the pilot's twist); the
 vehicle's angular velocity is that of the reference nu_d.
+
+Line 9 of Algorithm 1 prints "outside W_s AND alpha_v >= 0" for following; the text of 3.2.2 says
+that an end-effector velocity that is zero or points towards O_s starts the return to W_i. As
+printed, a released end effector outside W_s stays in "following" with zero velocity for ever
+(alpha_v = 0). With ``return_when_idle`` (the default) we follow the text: following needs a
+velocity away from O_s faster than ``idle_speed``; anything else outside W_s returns.
 """
 
 from __future__ import annotations
@@ -140,14 +146,16 @@ def command(
         g_be, V_e, rpy, state.nu_d, ws.center, ws.wi_radius, inside, flags,
         cfg.k_lin, math.radians(cfg.psi_i_deg), math.radians(cfg.psi_s_deg), cfg.k_ang,
         cfg.k_roll_pitch, cfg.velocity_limit, cfg.acceleration_limit, cfg.reference_filter_time_constants, dt, nu_d,
+        cfg.return_when_idle, cfg.idle_speed,
     )  # fmt: skip
     return EventState(bool(flags[0]), bool(flags[1]), lin, ang, nu_d)
 
 
 @njit(cache=True)
 def _command(
-    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit, accel, T, dt, out
-):
+    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit, accel, T, dt, out,
+    return_when_idle, idle_speed,
+):  # fmt: skip
     """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases."""
     R_be = np.ascontiguousarray(g_be[0:3, 0:3])
     p_be = g_be[0:3, 3].copy()
@@ -161,13 +169,19 @@ def _command(
         [p_bs[1] * w_b[2] - p_bs[2] * w_b[1], p_bs[2] * w_b[0] - p_bs[0] * w_b[2], p_bs[0] * w_b[1] - p_bs[1] * w_b[0]]
     )
     alpha_v = v_e_b @ p_se  # eq. 3.54
+    # line 9: the printed alpha_v >= 0, or the text's "moving away" (faster than idle_speed)
+    away = alpha_v > idle_speed * np.sqrt(p_se @ p_se) if return_when_idle else alpha_v >= 0.0
     if p_se @ p_se < wi_radius * wi_radius:
         flags[0] = False
         lin = 0
-    elif not inside and alpha_v >= 0.0:
+    elif not inside and away:
         nu_s[0:3] = follow
         flags[0] = True
         lin = 2
+    elif not inside and return_when_idle:
+        flags[0] = True
+        nu_s[0:3] = follow + k_lin * p_se
+        lin = 3
     elif flags[0]:
         nu_s[0:3] = follow + k_lin * p_se
         lin = 3

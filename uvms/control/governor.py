@@ -1,0 +1,132 @@
+"""Command governor: the pilot's twist limited to what the UVMS can follow (beyond the thesis).
+
+The thesis' runs move slowly; a pilot holding a stick at 100 % asks the end effector to move
+faster than a 10-tonne vehicle can accelerate or turn to follow it. The arm then reaches the
+edge of its workspace (an elbow straightens, a joint hits its limit), the weighted inverse hands
+the lost direction to a vehicle that cannot deliver it, and the plant leaves the reference for
+good. The governor removes from the pilot's twist, before it is integrated into the commanded
+pose, the parts the UVMS cannot follow, and says which:
+
+- **reach**: outside W_s, the end effector's velocity *relative to the measured vehicle* away
+  from O_s is limited to ``max_ee_speed (1 - depth / reach_margin)``, with depth the distance
+  outside W_s: the arm never outruns the vehicle that follows it (Algorithm 1);
+- **psi**: beyond Psi_s, the rate at which the pilot's rotation relative to the measured vehicle
+  drives |psi_be| further out is limited to ``max_ee_rate (1 - excess / psi_margin)``: the wrist
+  never outruns the vehicle that yaws after it (Algorithm 2);
+- **tracking**: when the measured end effector lags the commanded pose by more than
+  ``tracking_band[0]``, the commanded velocity (but the part that closes the gap) is scaled
+  down, to zero at ``tracking_band[1]`` (position [m]; the angle [rad] likewise with
+  ``tracking_band_angle``): the command waits for the plant.
+
+What is removed is removed from the command itself, so the commanded pose ``ee_pose_desired``
+integrates what was actually resolved: the reported error stays the honest one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+REASONS = (
+    "",
+    "reach: the end effector waits for the vehicle to follow",
+    "psi: the end effector waits for the vehicle to turn",
+    "tracking: the command waits for the UVMS to catch up",
+)
+REACH, PSI, TRACKING = 1, 2, 4
+
+
+def reasons(flags: int) -> str:
+    """The governor's flags in words, '; '-joined ('' when nothing was limited)."""
+    return "; ".join(REASONS[k + 1] for k in range(3) if flags & (1 << k))
+
+
+@njit(cache=True)
+def govern(
+    V: np.ndarray,
+    R_0b: np.ndarray,
+    R_be: np.ndarray,
+    p_be: np.ndarray,
+    center: np.ndarray,
+    depth: float,
+    nu: np.ndarray,
+    e_pos: np.ndarray,
+    e_rot: np.ndarray,
+    psi: float,
+    limits: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """Limit the pilot's end-effector body twist V (6,) in place of ``out``; returns the flags.
+
+    Args:
+        V: the pilot's twist, end-effector body frame (tool), (6,) [m/s, rad/s].
+        R_0b: measured vehicle attitude; R_be, p_be: end-effector pose in F_b (the arm's reference).
+        center: O_s in F_b [m], (3,).
+        depth: distance of the end effector outside W_s [m] (0 inside).
+        nu: measured vehicle body twist (6,).
+        e_pos: commanded minus measured end-effector position in F_0 [m], (3,).
+        e_rot: rotation vector from the measured to the commanded attitude in F_0 [rad], (3,).
+        psi: psi_be [rad] (eqs. 3.58-3.60).
+        limits: [max_ee_speed, max_ee_rate, reach_margin, psi_s, psi_margin, band_lo, band_hi,
+            band_angle_lo, band_angle_hi].
+        out: the limited twist (6,).
+    """
+    v_max, w_max, reach_margin, psi_s, psi_margin = limits[0], limits[1], limits[2], limits[3], limits[4]
+    flags = 0
+    v_b = R_be @ V[0:3]
+    w_b = R_be @ V[3:6]
+    v_veh, w_veh = nu[0:3], nu[3:6]
+    # reach: velocity relative to the vehicle point under the end effector (v + w x p_be), away from O_s
+    p_se = p_be - center
+    n_se = math.sqrt(p_se[0] ** 2 + p_se[1] ** 2 + p_se[2] ** 2)
+    if depth > 0.0 and n_se > 0.0 and reach_margin > 0.0:
+        u = p_se / n_se
+        v_pt = v_veh + np.array(
+            [w_veh[1] * p_be[2] - w_veh[2] * p_be[1], w_veh[2] * p_be[0] - w_veh[0] * p_be[2],
+             w_veh[0] * p_be[1] - w_veh[1] * p_be[0]]
+        )  # fmt: skip
+        out_speed = (v_b - v_pt) @ u
+        allowed = v_max * max(0.0, 1.0 - depth / reach_margin)
+        if out_speed > allowed:
+            v_b -= (out_speed - allowed) * u
+            flags |= 1
+    # psi: d psi / dt = g . (w_e - w_b) with the tool axis z = R_be[:, 2] (derivative of eq. 3.60)
+    excess = abs(psi) - psi_s
+    zx, zy, zz = R_be[0, 2], R_be[1, 2], R_be[2, 2]
+    n2 = zx * zx + zy * zy
+    if excess > 0.0 and n2 > 1e-6 and psi_margin > 0.0:
+        g = np.array([-zz * zx / n2, -zz * zy / n2, 1.0])
+        sgn = 1.0 if psi > 0.0 else -1.0
+        rate = sgn * (g @ (w_b - w_veh))
+        allowed = w_max * max(0.0, 1.0 - excess / psi_margin)
+        if rate > allowed:
+            w_b -= sgn * (rate - allowed) / (g @ g) * g
+            flags |= 2
+    # tracking: the part of the commanded world velocity that increases the lag
+    lo, hi = limits[5], limits[6]
+    R_0e = R_0b @ R_be
+    v_0 = R_0b @ v_b
+    w_0 = R_0b @ w_b
+    n_e = math.sqrt(e_pos[0] ** 2 + e_pos[1] ** 2 + e_pos[2] ** 2)
+    if n_e > lo and hi > lo:
+        # everything but the part that closes the gap is scaled by k
+        u = e_pos / n_e
+        along = v_0 @ u
+        k = max(0.0, min(1.0, (hi - n_e) / (hi - lo)))
+        closing = min(along, 0.0) * u
+        v_0 = closing + k * (v_0 - closing)
+        flags |= 4
+    lo, hi = limits[7], limits[8]
+    n_r = math.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
+    if n_r > lo and hi > lo:
+        u = e_rot / n_r
+        along = w_0 @ u
+        k = max(0.0, min(1.0, (hi - n_r) / (hi - lo)))
+        closing = min(along, 0.0) * u
+        w_0 = closing + k * (w_0 - closing)
+        flags |= 4
+    out[0:3] = R_0e.T @ v_0
+    out[3:6] = R_0e.T @ w_0
+    return flags
