@@ -10,7 +10,9 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from server import errors
+from server.auth import check_control
 from server.channel import CommandChannel
+from server.guard import Guard
 from server.lease import Lease
 from server.loop import RealTimeLoop
 from server.routes import control, pages, runs, sim, state, teleop
@@ -34,8 +36,9 @@ def build_services(settings: Settings) -> Services:
     channel = CommandChannel(settings.deadman)
     loop = RealTimeLoop(simulation, channel)
     svc = Services(
-        settings=settings, loop=loop, channel=channel, lease=Lease(), cache=StateCache(loop), hub=SnapshotHub(loop)
-    )
+        settings=settings, loop=loop, channel=channel, lease=Lease(settings.lease_idle), cache=StateCache(loop),
+        hub=SnapshotHub(loop), default_config=simulation.config,
+    )  # fmt: skip
     svc.cache.get()  # compiles the W_s distance kernel now, not under the first client (GIL held)
     loop.start()
     svc.runs = RunManager(settings.runs_dir, settings.max_queued_runs, settings.run_workers)
@@ -43,7 +46,10 @@ def build_services(settings: Settings) -> Services:
     if settings.viser:
         from server.scene import Scene  # viser is heavy: tests of the API alone never import it
 
-        svc.scene = Scene(loop, model, settings.host, settings.viser_port)
+        def authorize(value: str | None) -> None:
+            check_control(svc, value, "the 3D scene's buttons change the simulation")
+
+        svc.scene = Scene(loop, model, settings.host, settings.viser_port, authorize)
         svc.scene.start()
     return svc
 
@@ -84,8 +90,10 @@ def create_app(settings: Settings | None = None, on_ready: Callable[[Services], 
         summary="Real-time teleoperation simulator of an underwater vehicle-manipulator system (Andresen 2014)",
         version="0.1.0",
         lifespan=lifespan,
+        responses=errors.COMMON_RESPONSES,
     )
     errors.install(app)
+    app.add_middleware(Guard, trusted_hosts=settings.trusted_hosts())
     for router in (pages.router, state.router, teleop.router, sim.router, control.router, runs.router):
         app.include_router(router)
     return app

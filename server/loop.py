@@ -10,8 +10,9 @@ time then lags wall time by the lost ticks, which is the honest answer for a pil
 Each tick takes the pilot's latest twist from the :class:`~server.channel.CommandChannel`
 (zero once the deadman expired), steps :class:`uvms.Simulation` and publishes an immutable
 :class:`Snapshot`. Control actions queued on the channel run between ticks, in this thread,
-so the simulation is only ever touched here. A divergence pauses the loop with its reason;
-nothing a client sends can end the thread.
+so the simulation is only ever touched here. An e-stop request jumps that queue: it is
+serviced before every tick (also inside a multi-tick step) and between actions. A divergence
+pauses the loop with its reason; nothing a client sends can end the thread.
 """
 
 from __future__ import annotations
@@ -267,8 +268,10 @@ class RealTimeLoop:
         return self.channel.submit(lambda: self._set_speed(speed))
 
     def set_estop(self, engaged: bool) -> Future[Snapshot]:
-        """Engage or release the e-stop; engaging also drops the pilot's command."""
-        return self.channel.submit(lambda: self._set_estop(engaged))
+        """Engage (at the next tick, ahead of every queued action) or release (queued) the e-stop."""
+        if engaged:
+            return self.channel.request_estop()
+        return self.channel.submit(lambda: self._set_estop(False))
 
     def reconfigure(self, config: ControlConfig) -> Future[Snapshot]:
         """New controller settings from the next tick on."""
@@ -279,7 +282,7 @@ class RealTimeLoop:
         wake = self.channel.wake
         while not self._stop.is_set():
             wake.clear()
-            self.channel.run_actions()
+            self.channel.run_actions(between=self._service_estop)
             if self._paused or self._diverged:
                 wake.wait(0.5)
                 continue
@@ -293,9 +296,20 @@ class RealTimeLoop:
             if self._speed is None:
                 time.sleep(0)  # unpaced: still let the web threads have the GIL between ticks
 
+    def _service_estop(self) -> None:
+        """Engage the e-stop if someone asked for it since the last look (loop thread only)."""
+        requests = self.channel.take_estops()
+        if not requests:
+            return
+        snap = self._set_estop(True)
+        for future in requests:
+            if future.set_running_or_notify_cancel():
+                future.set_result(snap)
+
     def _tick(self) -> None:
+        self._service_estop()
         start = time.perf_counter()
-        twist, frame, seq = self.channel.take(start)
+        twist, frame, seq = self.channel.take(start, self.sim.t)
         try:
             telemetry = self.sim.step(twist, frame)
         except SimulationDiverged as exc:

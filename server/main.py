@@ -9,8 +9,11 @@ import socket
 import uvicorn
 
 from server.app import create_app
+from server.guard import MAX_BODY
 from server.services import Services
 from server.settings import Settings
+
+WS_MAX_MESSAGE = MAX_BODY  # bytes: a WebSocket message is bounded like a request body
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -46,6 +49,9 @@ def serve(args: argparse.Namespace) -> int:
         if svc.scene is not None:
             print(f"uvms serve: 3D scene at http://{settings.host}:{svc.scene.port}/", flush=True)
 
-    server = uvicorn.Server(uvicorn.Config(create_app(settings, on_ready=announce), log_level="warning"))
+    config = uvicorn.Config(
+        create_app(settings, on_ready=announce), log_level="warning", ws_max_size=WS_MAX_MESSAGE, server_header=False
+    )
+    server = uvicorn.Server(config)
     server.run(sockets=[sock])
     return 0

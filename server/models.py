@@ -2,6 +2,9 @@
 
 Numbers are finite everywhere (``allow_inf_nan=False``), vectors have fixed lengths, and units
 and frames are in the field descriptions, so the OpenAPI schema at /docs is the reference.
+What a client sends is parsed strictly (:class:`Request`): no ``"yes"`` for a bool, no ``true``
+for a number, no text that is not valid Unicode. Every control setting has one physical range,
+declared once in :data:`SETTING_RANGES`; the settings patch and the run overrides derive from it.
 Frames: F_0 inertial with z up, F_b the vehicle frame at the manipulator base, F_e the tool.
 Quaternions are scalar-first [w, x, y, z].
 """
@@ -10,7 +13,8 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+import annotated_types
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
 
 Frame = Literal["tool", "vehicle", "world"]
 RunStatus = Literal["queued", "running", "done", "failed", "interrupted", "cancelled"]
@@ -27,7 +31,30 @@ MIN_SPEED_FACTOR, MAX_SPEED_FACTOR = 0.1, 100.0
 # Names a client may send for scenarios and run files: no separators, no leading dot, so they
 # can never leave the folder they are looked up in.
 SafeName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")]
-Token = Annotated[str, StringConstraints(min_length=1, max_length=128)]
+
+
+def unicode_text(value: Any) -> Any:
+    """``value`` unchanged if every string in it (keys too) is valid Unicode; raises ValueError otherwise.
+
+    JSON may carry lone surrogates (an escaped U+D800 alone) that no UTF-8 answer can hold: refused on the way
+    in, so nothing that cannot be sent back out is ever stored.
+    """
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ValueError("text must be valid Unicode (a lone surrogate such as \\ud800 is not)") from None
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            unicode_text(key)
+            unicode_text(item)
+    elif isinstance(value, list):
+        for item in value:
+            unicode_text(item)
+    return value
+
+
+Token = Annotated[str, StringConstraints(min_length=1, max_length=128), AfterValidator(unicode_text)]
 
 
 Twist = Annotated[
@@ -53,6 +80,12 @@ class Payload(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+class Request(Payload):
+    """Base of what clients send: parsed strictly (no ``"1"`` or ``true`` for a number, no ``"yes"`` for a bool)."""
+
+    model_config = ConfigDict(strict=True)
+
+
 # -- errors ---------------------------------------------------------------------------------------
 class ErrorItem(Payload):
     """One problem with a request: where it is and what was expected."""
@@ -69,38 +102,48 @@ class ErrorResponse(Payload):
 
 
 # -- teleop ---------------------------------------------------------------------------------------
-class ClaimRequest(Payload):
-    """Ask for the pilot's lease."""
+class ClaimRequest(Request):
+    """Ask for the pilot's lease (an empty body takes the defaults)."""
 
-    pilot: Annotated[str, StringConstraints(min_length=1, max_length=64)] = Field(
+    pilot: Annotated[str, StringConstraints(min_length=1, max_length=64), AfterValidator(unicode_text)] = Field(
         default="pilot", description="a label shown to the others"
     )
-    force: bool = Field(default=False, description="take the lease over from the current holder (who is notified)")
+    force: bool = Field(
+        default=False,
+        description="take the lease over from the current holder (who is notified); needs the API key",
+    )
 
 
 class ClaimResponse(Payload):
-    """The lease granted: send ``token`` with every command."""
+    """The lease granted: send ``token`` as ``Authorization: Bearer <token>`` with every request."""
 
     token: str
     pilot: str
     took_over_from: str | None = Field(default=None, description="the pilot displaced by a forced claim")
+    idle_expiry: float = Field(description="the lease expires after this long without a command or teleop socket [s]")
 
 
-class ReleaseRequest(Payload):
-    """Give the lease back (the commanded twist goes to zero)."""
+class ReleaseRequest(Request):
+    """Give the lease back (the commanded twist goes to zero); the token may be the bearer token instead."""
 
-    token: Token
+    token: Token | None = None
 
 
 class LeaseStatus(Payload):
-    """Who holds the lease."""
+    """Who holds the lease (``yours`` and ``revoked`` answer the caller's bearer token, if any)."""
 
     held: bool
     pilot: str | None = None
     held_for: float | None = Field(default=None, description="seconds since the lease was granted")
+    idle_for: float | None = Field(default=None, description="seconds since the holder's last command [s]")
+    expires_in: float | None = Field(
+        default=None, description="seconds before an idle lease expires; null while a teleop socket is open"
+    )
+    yours: bool | None = Field(default=None, description="the bearer token holds the lease (null: no token sent)")
+    revoked: str = Field(default="", description="why the bearer token no longer holds the lease ('' otherwise)")
 
 
-class TwistMessage(Payload):
+class TwistMessage(Request):
     """A pilot command: one end-effector twist, also the message of the teleop WebSocket."""
 
     twist: Twist
@@ -111,9 +154,9 @@ class TwistMessage(Payload):
 
 
 class TeleopCommand(TwistMessage):
-    """``POST /api/teleop/command``: a twist with the lease token."""
+    """``POST /api/teleop/command``: a twist, with the lease token here or as the bearer token."""
 
-    token: Token
+    token: Token | None = None
 
 
 class CommandAck(Payload):
@@ -127,6 +170,12 @@ class CommandAck(Payload):
     max_ee_speed: float = Field(description="[m/s]")
     max_ee_rate: float = Field(description="[rad/s]")
     estop: bool = Field(description="the e-stop is engaged: the command is ignored until it is released")
+    stale: bool = Field(
+        default=False, description="it waited longer than the deadman before it was handled: dropped, not applied"
+    )
+    coalesced: int = Field(
+        default=0, ge=0, description="earlier messages that arrived meanwhile, replaced by this one unanswered"
+    )
 
 
 class LeaseRevoked(Payload):
@@ -144,8 +193,8 @@ class WsError(Payload):
     detail: list[ErrorItem]
 
 
-class EstopRequest(Payload):
-    """Engage (default) or release the emergency stop."""
+class EstopRequest(Request):
+    """Engage (default; anyone may) or release (the pilot only) the emergency stop."""
 
     engaged: bool = True
 
@@ -154,6 +203,8 @@ class EstopStatus(Payload):
     """While engaged, pilot twists are ignored and the vehicle holds its position."""
 
     engaged: bool
+    tick: int = Field(description="the loop tick of the state this answer reflects")
+    t: float = Field(description="its simulation time [s]")
 
 
 # -- simulation control and state -----------------------------------------------------------------
@@ -181,30 +232,36 @@ class SimStatus(Payload):
     speed: float | None
 
 
-class StepRequest(Payload):
+class StepRequest(Request):
     """Advance a paused simulation by ``count`` control periods with the pilot's current command."""
 
     count: int = Field(default=1, ge=1, le=MAX_STEPS_PER_REQUEST)
 
 
-class SpeedRequest(Payload):
+class SpeedRequest(Request):
     """Simulation seconds per wall second, or "max" for as fast as the machine allows."""
 
     factor: Annotated[float, Field(ge=MIN_SPEED_FACTOR, le=MAX_SPEED_FACTOR)] | Literal["max"]
 
 
-class CurrentRequest(Payload):
+def _bounded_current(v: list[float]) -> list[float]:
+    speed = sum(x * x for x in v) ** 0.5
+    if speed > MAX_CURRENT_SPEED:
+        raise ValueError(f"the current's speed must be <= {MAX_CURRENT_SPEED} m/s, got {speed:.4g}")
+    return v
+
+
+CurrentVelocity = Annotated[
+    list[Annotated[float, Field(ge=-MAX_CURRENT_SPEED, le=MAX_CURRENT_SPEED)]],
+    Field(min_length=3, max_length=3, description=f"v_c in F_0 [m/s], norm at most {MAX_CURRENT_SPEED} m/s"),
+    AfterValidator(_bounded_current),
+]
+
+
+class CurrentRequest(Request):
     """The ocean current v_c in F_0 [m/s], norm at most 5 m/s."""
 
-    velocity: Vector3
-
-    @field_validator("velocity")
-    @classmethod
-    def _bounded_speed(cls, v: list[float]) -> list[float]:
-        speed = sum(x * x for x in v) ** 0.5
-        if speed > MAX_CURRENT_SPEED:
-            raise ValueError(f"the current's speed must be <= {MAX_CURRENT_SPEED} m/s, got {speed:.4g}")
-        return v
+    velocity: CurrentVelocity
 
 
 class CurrentState(Payload):
@@ -328,69 +385,140 @@ class ControlSettings(Payload):
     vehicle_events: VehicleEventsSettings
 
 
-class EstimateScalePatch(Payload):
+# The physical range of every numeric control setting (per element for vectors), [lo, hi] inclusive,
+# in the unit of the setting's description. The one place they are declared: the settings patch,
+# the run overrides and the docs derive from it (a test checks the reference values lie inside).
+SETTING_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    "smc": {
+        "lambda": (0.1, 50.0),  # 1/s
+        "c": (0.1, 100.0),  # 1/s
+        "Kq": (0.1, 100.0),  # 1/s
+        "Kd": (0.1, 200.0),  # 1/s
+        "Ks": (0.1, 500.0),  # m/s^2, rad/s^2
+        "boundary_layer": (0.01, 10.0),
+        "estimate_scale": (0.0, 3.0),  # each factor; 0 drops that estimate
+        "tau_limit": (10.0, 1e5),  # N, N m; null: no limit
+    },
+    "kinematic": {
+        "vehicle_weight": (1.0, 1e6),
+        "joint_weight_decay": (0.5, 0.999),
+        "zeta_filter_time_constants": (1e-3, 10.0),  # s
+        "damping_threshold": (0.0, 1.0),
+        "damping_max": (0.0, 1.0),
+        "max_ee_speed": (1e-3, 1.0),  # m/s
+        "max_ee_rate": (1e-3, 2.0),  # rad/s
+        "joint_margin": (0.0, 0.3),  # rad
+        "clik_gain": (0.0, 50.0),  # 1/s
+        "clik_max_error": (0.0, 0.5),  # m, rad
+        "singularity_threshold": (0.0, 1.0),
+    },
+    "vehicle_events": {
+        "ws_center": (-3.0, 3.0),  # m
+        "wi_radius": (0.01, 1.0),  # m
+        "psi_i_deg": (0.5, 90.0),  # deg
+        "psi_s_deg": (1.0, 180.0),  # deg
+        "k_lin": (0.0, 10.0),  # 1/s
+        "k_ang": (0.0, 10.0),  # 1/s
+        "k_roll_pitch": (0.0, 10.0),  # 1/s
+        "reference_filter_time_constants": (0.01, 100.0),  # s
+        "velocity_limit": (0.0, 5.0),  # m/s, rad/s
+        "acceleration_limit": (0.0, 100.0),  # m/s^2, rad/s^2; 0: none
+    },
+}
+
+
+def limits(section: str, key: str) -> annotated_types.Interval:
+    """The range of a setting (of each element, for a vector), as annotation metadata."""
+    lo, hi = SETTING_RANGES[section][key]
+    return annotated_types.Interval(ge=lo, le=hi)
+
+
+def Len(n: int) -> annotated_types.Len:
+    """Exactly ``n`` elements."""
+    return annotated_types.Len(n, n)
+
+
+class EstimateScalePatch(Request):
     """Any subset of :class:`EstimateScale`."""
 
-    M: float | None = None
-    C: float | None = None
-    D: float | None = None
-    N: float | None = None
-    Xi: float | None = None
+    M: Annotated[float, limits("smc", "estimate_scale")] | None = None
+    C: Annotated[float, limits("smc", "estimate_scale")] | None = None
+    D: Annotated[float, limits("smc", "estimate_scale")] | None = None
+    N: Annotated[float, limits("smc", "estimate_scale")] | None = None
+    Xi: Annotated[float, limits("smc", "estimate_scale")] | None = None
 
 
-class SMCPatch(Payload):
+class SMCPatch(Request):
     """Any subset of :class:`SMCSettings`; ``tau_limit: null`` removes the limit."""
 
     model_config = ConfigDict(populate_by_name=True)
 
-    lam: float | None = Field(default=None, alias="lambda")
-    c: float | None = None
-    Kq: Vector6 | None = None
-    Kd: Vector12 | None = None
-    Ks: Vector12 | None = None
-    boundary_layer: float | None = None
+    lam: Annotated[float, limits("smc", "lambda")] | None = Field(default=None, alias="lambda")
+    c: Annotated[float, limits("smc", "c")] | None = None
+    Kq: Annotated[list[Annotated[float, limits("smc", "Kq")]], Len(6)] | None = None
+    Kd: Annotated[list[Annotated[float, limits("smc", "Kd")]], Len(12)] | None = None
+    Ks: Annotated[list[Annotated[float, limits("smc", "Ks")]], Len(12)] | None = None
+    boundary_layer: Annotated[float, limits("smc", "boundary_layer")] | None = None
     estimate_scale: EstimateScalePatch | None = None
-    tau_limit: float | None = None
+    tau_limit: Annotated[float, limits("smc", "tau_limit")] | None = None
 
 
-class KinematicPatch(Payload):
+class KinematicPatch(Request):
     """Any subset of :class:`KinematicSettings`."""
 
-    vehicle_weight: float | None = None
-    joint_weight_decay: float | None = None
+    vehicle_weight: Annotated[float, limits("kinematic", "vehicle_weight")] | None = None
+    joint_weight_decay: Annotated[float, limits("kinematic", "joint_weight_decay")] | None = None
     filter_zeta_d: bool | None = None
-    zeta_filter_time_constants: Vector12 | None = None
-    damping_threshold: float | None = None
-    damping_max: float | None = None
-    max_ee_speed: float | None = None
-    max_ee_rate: float | None = None
-    joint_margin: float | None = None
-    clik_gain: float | None = None
-    clik_max_error: Vector2 | None = None
-    singularity_threshold: float | None = None
+    zeta_filter_time_constants: (
+        Annotated[list[Annotated[float, limits("kinematic", "zeta_filter_time_constants")]], Len(12)] | None
+    ) = None
+    damping_threshold: Annotated[float, limits("kinematic", "damping_threshold")] | None = None
+    damping_max: Annotated[float, limits("kinematic", "damping_max")] | None = None
+    max_ee_speed: Annotated[float, limits("kinematic", "max_ee_speed")] | None = None
+    max_ee_rate: Annotated[float, limits("kinematic", "max_ee_rate")] | None = None
+    joint_margin: Annotated[float, limits("kinematic", "joint_margin")] | None = None
+    clik_gain: Annotated[float, limits("kinematic", "clik_gain")] | None = None
+    clik_max_error: Annotated[list[Annotated[float, limits("kinematic", "clik_max_error")]], Len(2)] | None = None
+    singularity_threshold: Annotated[float, limits("kinematic", "singularity_threshold")] | None = None
 
 
-class VehicleEventsPatch(Payload):
+class VehicleEventsPatch(Request):
     """Any subset of :class:`VehicleEventsSettings`."""
 
-    ws_center: Vector3 | None = None
-    wi_radius: float | None = None
-    psi_i_deg: float | None = None
-    psi_s_deg: float | None = None
-    k_lin: float | None = None
-    k_ang: float | None = None
-    k_roll_pitch: Vector2 | None = None
-    reference_filter_time_constants: Vector6 | None = None
-    velocity_limit: Vector6 | None = None
-    acceleration_limit: Vector6 | None = None
+    ws_center: Annotated[list[Annotated[float, limits("vehicle_events", "ws_center")]], Len(3)] | None = None
+    wi_radius: Annotated[float, limits("vehicle_events", "wi_radius")] | None = None
+    psi_i_deg: Annotated[float, limits("vehicle_events", "psi_i_deg")] | None = None
+    psi_s_deg: Annotated[float, limits("vehicle_events", "psi_s_deg")] | None = None
+    k_lin: Annotated[float, limits("vehicle_events", "k_lin")] | None = None
+    k_ang: Annotated[float, limits("vehicle_events", "k_ang")] | None = None
+    k_roll_pitch: Annotated[list[Annotated[float, limits("vehicle_events", "k_roll_pitch")]], Len(2)] | None = None
+    reference_filter_time_constants: (
+        Annotated[list[Annotated[float, limits("vehicle_events", "reference_filter_time_constants")]], Len(6)] | None
+    ) = None
+    velocity_limit: Annotated[list[Annotated[float, limits("vehicle_events", "velocity_limit")]], Len(6)] | None = None
+    acceleration_limit: (
+        Annotated[list[Annotated[float, limits("vehicle_events", "acceleration_limit")]], Len(6)] | None
+    ) = None
 
 
-class ControlSettingsPatch(Payload):
-    """``PATCH /api/control/settings``: the keys to change, checked like a parameter file's."""
+class ControlSettingsPatch(Request):
+    """``PATCH /api/control/settings``: the keys to change, each in its range (``SETTING_RANGES``)."""
 
     smc: SMCPatch | None = None
     kinematic: KinematicPatch | None = None
     vehicle_events: VehicleEventsPatch | None = None
+
+
+class ScenarioControlOverrides(ControlSettingsPatch):
+    """The ``control`` table of a run's overrides: the same keys and ranges as the settings patch."""
+
+    kinematic_only: bool | None = None
+
+
+class ScenarioCurrentOverrides(Request):
+    """The ``current`` table of a run's overrides: the same bound as ``PUT /api/environment/current``."""
+
+    velocity_inertial: CurrentVelocity | None = None
 
 
 # -- scenarios and runs ---------------------------------------------------------------------------
@@ -407,12 +535,14 @@ class ScenarioList(Payload):
     scenarios: list[ScenarioInfo]
 
 
-class RunRequest(Payload):
+class RunRequest(Request):
     """``POST /api/runs``: run a shipped scenario headless, with TOML-shaped overrides."""
 
     scenario: SafeName = Field(description="a name from GET /api/scenarios")
-    overrides: dict[str, Any] = Field(
-        default_factory=dict, description='merged over the scenario file, e.g. {"control": {"smc": {"lambda": 5}}}'
+    overrides: Annotated[dict[str, Any], AfterValidator(unicode_text)] = Field(
+        default_factory=dict,
+        description='merged over the scenario file, e.g. {"control": {"smc": {"lambda": 5}}}; '
+        "control settings and the current obey the same ranges as the live settings",
     )
 
 

@@ -10,6 +10,11 @@ Drawn: seabed grid and water fog; the vehicle hull (a box around its CG); the ar
 cylinders between successive DH frame origins, joints as spheres; the end-effector frame and
 the commanded one; W_s translucent in the vehicle frame (orange when the end effector is
 outside it); the W_i sphere; the end effector's trail; an arrow for the current.
+
+The panel's buttons obey the API's rules (``server.auth``): each browser gets its own "Steer"
+folder whose actions need the lease token or the API key typed into its credential field (per
+browser, never shared with the others). viser's port checks no ``Origin``, so nothing else a
+connection sends may change the simulation.
 """
 
 from __future__ import annotations
@@ -18,12 +23,14 @@ import collections
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import viser
 import viser.uplot
 
+from server.auth import AccessError
 from server.loop import RealTimeLoop, Snapshot
 from server.models import MAX_CURRENT_SPEED
 from uvms import Model
@@ -57,6 +64,9 @@ def segment_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (a + b), q / np.linalg.norm(q)
 
 
+Authorize = Callable[[str | None], None]  # raises server.auth.AccessError when refused
+
+
 class Scene:
     """A viser server drawing the loop's state, with its GUI panel.
 
@@ -64,11 +74,13 @@ class Scene:
         loop: where the snapshots come from and the GUI's actions go.
         model: the UVMS model (read-only here; its poses are computed on a private Data).
         host, port: where viser listens (port 0: any free port; viser moves on if it is taken).
+        authorize: checks a credential typed into the panel (the lease token or the API key).
     """
 
-    def __init__(self, loop: RealTimeLoop, model: Model, host: str, port: int) -> None:
+    def __init__(self, loop: RealTimeLoop, model: Model, host: str, port: int, authorize: Authorize) -> None:
         self.loop = loop
         self.model = model
+        self.authorize = authorize
         # a private Data: the loop thread uses the model's own buffers concurrently
         self._data = model.create_data()
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -144,12 +156,7 @@ class Scene:
         gui = self.server.gui
         with gui.add_folder("Simulation"):
             self._status = gui.add_markdown("")
-            pause = gui.add_button("Pause / resume")
-            reset = gui.add_button("Reset")
             self._follow = gui.add_checkbox("Camera follows the vehicle", True)
-        with gui.add_folder("Ocean current"):
-            self._current = gui.add_vector3("v_c in F_0 [m/s]", tuple(self.loop.snapshot.current.tolist()), step=0.05)
-            apply = gui.add_button("Apply current")
         with gui.add_folder("Modes"):
             self._modes = gui.add_markdown("")
         with gui.add_folder("Plots"):
@@ -176,20 +183,46 @@ class Scene:
                 aspect=1.6,
             )
 
+        self.server.on_client_connect(self._steer_panel)
+
+    def _steer_panel(self, client: viser.ClientHandle) -> None:
+        """One browser's own buttons, each checked against the credential typed in its own field."""
+        gui = client.gui
+        with gui.add_folder("Steer", order=0.5):
+            credential = gui.add_text("Credential", "", hint="the lease token or the API key")
+            pause = gui.add_button("Pause / resume")
+            reset = gui.add_button("Reset")
+            current = gui.add_vector3("v_c in F_0 [m/s]", tuple(self.loop.snapshot.current.tolist()), step=0.05)
+            apply = gui.add_button("Apply current")
+
+        def allowed() -> bool:
+            try:
+                self.authorize(credential.value.strip() or None)
+            except AccessError as exc:
+                client.add_notification("Refused", str(exc), auto_close_seconds=8.0, color="red")
+                return False
+            return True
+
         @pause.on_click
         def _(_: Any) -> None:
-            (self.loop.resume() if self.loop.snapshot.paused else self.loop.pause())
+            if allowed():
+                (self.loop.resume() if self.loop.snapshot.paused else self.loop.pause())
 
         @reset.on_click
         def _(_: Any) -> None:
-            self._trail.clear()
-            self._history.clear()
-            self.loop.reset()
+            if allowed():
+                self._trail.clear()
+                self._history.clear()
+                self.loop.reset()
 
         @apply.on_click
         def _(_: Any) -> None:
-            v = np.array(self._current.value, dtype=float)
+            if not allowed():
+                return
+            v = np.array(current.value, dtype=float)
             speed = float(np.linalg.norm(v))
+            if not np.all(np.isfinite(v)):
+                return
             if speed > MAX_CURRENT_SPEED:  # the same bound as PUT /api/environment/current
                 v *= MAX_CURRENT_SPEED / speed
             self.loop.set_current(v)

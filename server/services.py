@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import re
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
@@ -14,6 +15,7 @@ from server.lease import Lease
 from server.loop import LoopStateError, RealTimeLoop
 from server.settings import Settings
 from server.state import SnapshotHub, StateCache
+from uvms import ControlConfig
 from uvms.errors import UVMSError
 
 if TYPE_CHECKING:
@@ -35,6 +37,7 @@ class Services:
     lease: Lease
     cache: StateCache
     hub: SnapshotHub
+    default_config: ControlConfig = field(default_factory=ControlConfig)
     scene: Scene | None = None
     runs: RunManager | None = None
     settings_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
@@ -50,9 +53,18 @@ def ws_services(websocket: WebSocket) -> Services:
     return websocket.app.state.services
 
 
+# an absolute path (at least one folder deep): the server's layout is nobody else's business
+_ABSOLUTE_PATH = re.compile(r"(?<![\w.~])(?:[A-Za-z]:)?[/\\](?:[\w.\-]+[/\\])+([\w.\-]+)")
+
+
+def scrub_paths(msg: str) -> str:
+    """``msg`` with every absolute path cut down to its last part (the file name)."""
+    return _ABSOLUTE_PATH.sub(r"\1", msg)
+
+
 def error(status: int, loc: list[str | int], msg: str, kind: str = "value_error") -> HTTPException:
-    """An HTTPException whose body has the same shape as a request validation error."""
-    return HTTPException(status, detail=[{"loc": loc, "msg": msg, "type": kind}])
+    """An HTTPException whose body has the same shape as a request validation error (paths scrubbed)."""
+    return HTTPException(status, detail=[{"loc": loc, "msg": scrub_paths(msg), "type": kind}])
 
 
 def uvms_error_loc(exc: UVMSError, prefix: list[str | int]) -> tuple[list[str | int], str]:

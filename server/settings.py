@@ -3,18 +3,20 @@
 Precedence: a command-line flag beats the environment variable, which beats the default.
 Environment variables: ``UVMS_HOST``, ``UVMS_PORT``, ``UVMS_VISER_PORT``, ``UVMS_RUNS_DIR``,
 ``UVMS_CONTROL_PERIOD``, ``UVMS_DEADMAN``, ``UVMS_MAX_QUEUED_RUNS``, ``UVMS_VISER`` (0 turns
-the 3D scene off), ``UVMS_MODEL``.
+the 3D scene off), ``UVMS_MODEL``, ``UVMS_API_KEY``, ``UVMS_ALLOWED_HOSTS`` (comma-separated),
+``UVMS_LEASE_IDLE``.
 """
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from uvms.errors import ConfigError
 
@@ -29,7 +31,22 @@ ENVIRONMENT = {
     "max_queued_runs": "UVMS_MAX_QUEUED_RUNS",
     "viser": "UVMS_VISER",
     "model": "UVMS_MODEL",
+    "api_key": "UVMS_API_KEY",
+    "allowed_hosts": "UVMS_ALLOWED_HOSTS",
+    "lease_idle": "UVMS_LEASE_IDLE",
 }
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
+MIN_API_KEY_LENGTH = 16
+
+
+def is_loopback(host: str) -> bool:
+    """``host`` names this machine only (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class Settings(BaseModel):
@@ -47,6 +64,11 @@ class Settings(BaseModel):
         max_queued_runs: scenario runs waiting or running at once; beyond it POST /api/runs is 429.
         run_workers: worker processes executing scenario runs.
         state_ws_max_rate: highest rate a state subscriber gets [Hz] (the API accepts up to 60).
+        api_key: the key scripted clients send as ``Authorization: Bearer <key>`` (at least 16
+            characters); required when ``host`` is not a loopback address.
+        allowed_hosts: the ``Host`` header values served (DNS rebinding guard), besides the
+            loopback names and ``host`` itself when it is a specific address.
+        lease_idle: an idle lease (no command and no teleop WebSocket for this long [s]) expires.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -62,6 +84,31 @@ class Settings(BaseModel):
     max_queued_runs: int = Field(default=4, ge=1, le=1000)
     run_workers: int = Field(default=1, ge=1, le=16)
     state_ws_max_rate: float = Field(default=60.0, gt=0.0, le=1000.0)
+    api_key: str | None = Field(default=None, min_length=MIN_API_KEY_LENGTH, max_length=128)
+    allowed_hosts: tuple[str, ...] = ()
+    lease_idle: float = Field(default=30.0, ge=0.5, le=86400.0)
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return tuple(h.strip() for h in value.split(",") if h.strip())
+        return value
+
+    @model_validator(mode="after")
+    def _key_off_loopback(self) -> Settings:
+        if self.api_key is None and not is_loopback(self.host):
+            raise ValueError(
+                f"binding to {self.host} (not loopback) needs an API key: pass --api-key or set UVMS_API_KEY"
+            )
+        return self
+
+    def trusted_hosts(self) -> frozenset[str]:
+        """Host names (without port) a request may name in its ``Host`` header."""
+        hosts = {*LOOPBACK_NAMES, *self.allowed_hosts}
+        if self.host not in ("0.0.0.0", "::", ""):
+            hosts.add(self.host)
+        return frozenset(h.lower() for h in hosts)
 
     @classmethod
     def from_sources(
@@ -93,4 +140,7 @@ class Settings(BaseModel):
         except ValidationError as exc:
             err = exc.errors()[0]
             name = str(err["loc"][0]) if err["loc"] else "settings"
-            raise ConfigError(f"{origin.get(name, name)}: {err['msg']}") from None
+            msg = str(err["msg"]).removeprefix("Value error, ")
+            if name == "api_key":  # never echo the key
+                msg = f"expected {MIN_API_KEY_LENGTH} to 128 characters"
+            raise ConfigError(f"{origin.get(name, name)}: {msg}") from None

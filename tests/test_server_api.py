@@ -9,15 +9,21 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
-from test_server_helpers import claim, make_client, state, wait_for
+from test_server_helpers import bearer, claim, make_client, state, wait_for
 
 STATE_KEYS = {
     "t", "xi", "zeta", "ee_position", "ee_quaternion", "ee_position_desired", "inside_ws",
     "ws_signed_distance", "linear_mode", "angular_mode", "psi_be", "tau", "tau_saturated",
     "joint_limit_margin", "current", "loop", "paused", "diverged", "reason",
 }  # fmt: skip
-# absurd but valid gains: the plant needs more than the integrator's substep budget at once
-DIVERGING = {"smc": {"Ks": [1e12] * 12, "boundary_layer": 1e-9, "tau_limit": None}}
+# every gain at the top of its range, no tau limit: the plant soon needs more than the integrator's
+# substep budget (the ranges keep the numbers physical, not every combination stable)
+DIVERGING = {
+    "smc": {
+        "Ks": [500.0] * 12, "Kd": [200.0] * 12, "Kq": [100.0] * 6, "lambda": 50.0, "c": 100.0,
+        "boundary_layer": 0.01, "tau_limit": None,
+    }
+}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +37,12 @@ def app_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]
 def client(app_client: TestClient) -> Iterator[TestClient]:
     """The shared app, put back to its initial state after each test."""
     defaults = app_client.get("/api/control/settings").json()
-    del defaults["control_period"]
     yield app_client
     c = app_client
-    c.post("/api/teleop/release", json={"token": claim(c)})
-    c.post("/api/teleop/estop", json={"engaged": False})
-    assert c.patch("/api/control/settings", json=defaults).status_code == 200
+    pilot = claim(c)
+    c.post("/api/teleop/estop", json={"engaged": False}, headers=bearer(pilot))
+    c.post("/api/teleop/release", json={"token": pilot})
+    assert c.post("/api/control/settings/defaults").json() == defaults
     c.put("/api/environment/current", json={"velocity": [0.4, 0.1, 0.0]})
     c.put("/api/sim/speed", json={"factor": 1.0})
     c.post("/api/sim/reset")
@@ -80,7 +86,7 @@ def test_lease_second_client_refused_and_force_takeover_notifies(client: TestCli
             ws.receive_json()
         assert closed.value.code == 4409
     r = client.post("/api/teleop/command", json={"token": first, "twist": [0] * 6})
-    assert r.status_code == 409 and "taken over" in r.json()["detail"]
+    assert r.status_code == 403 and "taken over" in r.json()["detail"][0]["msg"]
     r = client.post("/api/teleop/command", json={"token": "not-a-token", "twist": [0] * 6})
     assert r.status_code == 403
     with pytest.raises(WebSocketDisconnect) as refused, client.websocket_connect("/api/teleop/ws?token=nope"):
@@ -121,7 +127,7 @@ def test_estop_zeroes_the_command_and_holds(client: TestClient) -> None:
     token = claim(client)
     command(client, token, [0.2, 0, 0, 0, 0, 0], seq=1)
     wait_for(lambda: np.any(state(client)["command"]), "the command to apply")
-    assert client.post("/api/teleop/estop", json={}).json() == {"engaged": True}
+    assert client.post("/api/teleop/estop", json={}).json()["engaged"] is True
     assert command(client, token, [0.2, 0, 0, 0, 0, 0])["estop"] is True
     wait_for(lambda: state(client)["estop"], "the e-stop to show")
     held = state(client)
@@ -129,7 +135,7 @@ def test_estop_zeroes_the_command_and_holds(client: TestClient) -> None:
     later = state(client)
     assert not np.any(later["command"])
     assert later["ee_position_desired"] == held["ee_position_desired"]  # nothing commands motion
-    assert client.post("/api/teleop/estop", json={"engaged": False}).json() == {"engaged": False}
+    assert client.post("/api/teleop/estop", json={"engaged": False}, headers=bearer(token)).json()["engaged"] is False
 
 
 def _run_from_reset(c: TestClient, token: str) -> dict:
@@ -161,6 +167,8 @@ def test_step_refused_while_running(client: TestClient) -> None:
 def test_divergence_pauses_and_reset_recovers(client: TestClient) -> None:
     defaults = client.get("/api/control/settings").json()
     assert client.patch("/api/control/settings", json=DIVERGING).status_code == 200
+    token = claim(client)
+    command(client, token, [0.5, 0, 0, 0, 0, 0.5])
     s = wait_for(lambda: (s := state(client))["diverged"] and s, "the divergence")
     assert s["paused"] is True and "substeps" in s["reason"]
     assert client.post("/api/sim/step").status_code == 409
@@ -189,6 +197,8 @@ def test_settings_patch_is_validated_and_atomic(client: TestClient) -> None:
     assert before["smc"]["lambda"] == 6.0 and before["control_period"] == 0.008
     r = client.patch("/api/control/settings", json={"smc": {"lambda": 3.5, "c": -1.0}})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "smc", "c"]
+    r = client.patch("/api/control/settings", json={"vehicle_events": {"psi_i_deg": 60.0}})  # psi_i < psi_s
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "vehicle_events", "psi_s_deg"]
     assert client.get("/api/control/settings").json() == before  # nothing of a refused patch applies
     r = client.patch("/api/control/settings", json={"smc": {"lambda": 3.5, "tau_limit": None}})
     assert r.status_code == 200
@@ -220,7 +230,7 @@ def test_teleop_websocket_reports_bad_messages_and_stays_open(client: TestClient
         ws.send_json({"twist": [0, 0, 0.1, 0, 0, 0], "seq": 9})
         assert ws.receive_json() == {
             "type": "ack", "seq": 9, "twist": [0, 0, 0.1, 0, 0, 0], "frame": "tool", "clipped": False,
-            "max_ee_speed": 0.5, "max_ee_rate": 0.5, "estop": False,
+            "max_ee_speed": 0.5, "max_ee_rate": 0.5, "estop": False, "stale": False, "coalesced": 0,
         }  # fmt: skip
 
 

@@ -11,7 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_server_helpers import claim, make_client, state, wait_for
+from test_server_helpers import bearer, claim, make_client, state, wait_for
 
 FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -44,14 +44,12 @@ patches = st.dictionaries(
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     with make_client(tmp_path_factory.mktemp("runs")) as c:
-        defaults = c.get("/api/control/settings").json()
-        del defaults["control_period"]
         yield c
         # the loop is alive and, once put back to sane settings, simulates again
         assert c.get("/api/health").json()["loop_alive"] is True
-        assert c.patch("/api/control/settings", json=defaults).status_code == 200
+        assert c.post("/api/control/settings/defaults").status_code == 200
         c.put("/api/sim/speed", json={"factor": 1.0})
-        c.post("/api/teleop/estop", json={"engaged": False})
+        c.post("/api/teleop/estop", json={"engaged": False}, headers=bearer(claim(c)))
         assert c.post("/api/sim/reset").status_code == 200
         c.post("/api/sim/resume")
         wait_for(lambda: state(c)["t"] > 0.05, "the loop to run after the fuzzing")

@@ -20,6 +20,7 @@ from server.app import create_app
 from server.settings import Settings
 
 WAIT = 30.0  # s: generous, the machine is shared; nothing here measures speed
+API_KEY = "test-api-key-0123456789"  # the key of the test servers (at least 16 characters)
 STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -36,14 +37,17 @@ class Served:
 
 
 @contextmanager
-def served(runs_dir: Path) -> Iterator[Served]:
-    """Start ``uvms serve`` on free loopback ports; stop it (if still running) on exit."""
+def served(runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, ...] = ()) -> Iterator[Served]:
+    """Start ``uvms serve`` on free loopback ports; stop it (if still running) on exit.
+
+    ``env`` adds environment variables (``UVMS_API_KEY``, ``UVMS_DEADMAN``, ...), ``args`` flags.
+    """
     import pytest
 
-    env = {**os.environ, "UVMS_RUNS_DIR": str(runs_dir), "PYTHONUNBUFFERED": "1"}
+    environ = {**os.environ, "UVMS_RUNS_DIR": str(runs_dir), "PYTHONUNBUFFERED": "1", **(env or {})}
+    cmd = [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [*cmd, *args], cwd=ROOT, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     assert proc.stdout is not None
     base, viser_port, seen = None, None, []
@@ -78,9 +82,19 @@ def served(runs_dir: Path) -> Iterator[Served]:
 
 
 def make_client(runs_dir: Path, **settings: Any) -> TestClient:
-    """A TestClient of an app without the viser scene (enter it with ``with`` to run the lifespan)."""
-    values: dict[str, Any] = {"viser": False, "runs_dir": runs_dir, **settings}
-    return TestClient(create_app(Settings.from_sources(environ={}, **values)))
+    """A TestClient of an app without the viser scene (enter it with ``with`` to run the lifespan).
+
+    It sends the API key as its bearer token, so it may do what a script holding the key may.
+    """
+    values: dict[str, Any] = {
+        "viser": False, "runs_dir": runs_dir, "api_key": API_KEY, "allowed_hosts": ("testserver",), **settings,
+    }  # fmt: skip
+    return TestClient(create_app(Settings.from_sources(environ={}, **values)), headers=bearer(API_KEY))
+
+
+def bearer(credential: str) -> dict[str, str]:
+    """The Authorization header carrying ``credential``."""
+    return {"Authorization": f"Bearer {credential}"}
 
 
 def wait_for(predicate: Callable[[], Any], what: str, timeout: float = WAIT) -> Any:

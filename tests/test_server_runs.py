@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import sqlite3
 import time
 from pathlib import Path
 
+import httpx
 import pytest
-from test_server_helpers import make_client, wait_for
+from test_server_helpers import API_KEY, bearer, make_client, served, wait_for
+
+from server.runs import update
 
 SHORT = {"duration": 0.4}  # a few dozen steps: the test is about the plumbing, not the physics
 LONG = {"duration": 600.0}
@@ -98,3 +103,91 @@ def test_file_names_cannot_leave_the_run_folder(tmp_path: Path, path: str) -> No
         r = c.get(path.format(id=run_id))
         assert r.status_code in (404, 422), r.text
         assert "root:" not in r.text
+
+
+# -- issue 11, item 2: nothing unencodable is stored, and a bad row never breaks the listing --------
+def test_a_lone_surrogate_is_refused_before_anything_is_stored(tmp_path: Path) -> None:
+    body = r'{"scenario": "thesis-4.2-smc", "overrides": {"description": "\ud800"}}'
+    with make_client(tmp_path) as c:
+        r = c.post("/api/runs", content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "overrides"], r.text
+        assert c.get("/api/runs").json() == {"runs": []}
+
+
+def test_an_unreadable_row_is_listed_as_failed_and_can_be_deleted(tmp_path: Path) -> None:
+    good, bad, worse = "b" * 32, "c" * 32, "d" * 32
+    with make_client(tmp_path) as c:
+        assert c.get("/api/runs").status_code == 200  # creates the store
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:  # as an older server (or a hand edit) left them
+        for run_id, overrides in ((good, "{}"), (bad, '{"description": "\\ud800"}'), (worse, "{not json")):
+            con.execute(
+                "INSERT INTO runs (id, scenario, overrides, status, created) VALUES (?, 'x', ?, 'done', 1.0)",
+                (run_id, overrides),
+            )
+    for _ in range(2):  # and again after a restart
+        with make_client(tmp_path) as c:
+            runs = {r["id"]: r for r in c.get("/api/runs").json()["runs"]}
+            assert runs.keys() == {good, bad, worse} and runs[good]["status"] == "done"
+            for run_id in (bad, worse):
+                info = c.get(f"/api/runs/{run_id}")
+                assert info.status_code == 200 and info.json()["status"] == "failed"
+                assert "unreadable" in info.json()["error"]
+    with make_client(tmp_path) as c:
+        assert c.delete(f"/api/runs/{bad}").status_code == 204
+        assert c.get(f"/api/runs/{bad}").status_code == 404
+
+
+# -- issue 11, item 8: workers die with the server; a restart reconciles ----------------------------
+def _row(db: Path, run_id: str) -> tuple[str, int | None]:
+    with sqlite3.connect(db) as con:
+        return con.execute("SELECT status, pid FROM runs WHERE id = ?", (run_id,)).fetchone()
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped by its new parent, counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return _state(pid) not in ("Z", "X")
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "X"
+
+
+def test_a_worker_dies_with_a_killed_server_and_the_restart_keeps_it_interrupted(tmp_path: Path) -> None:
+    env = {"UVMS_API_KEY": API_KEY}
+    with served(tmp_path, env=env) as server:
+        http = httpx.Client(base_url=server.base, timeout=60.0, headers=bearer(API_KEY))
+        run = http.post("/api/runs", json={"scenario": "thesis-4.2-smc", "overrides": {"duration": 30.0}}).json()
+        wait_for(lambda: http.get(f"/api/runs/{run['id']}").json()["status"] == "running", "the run to start", 120)
+        pid = wait_for(lambda: _row(tmp_path / "runs.sqlite", run["id"])[1], "the worker's pid")
+        assert _alive(pid)
+        server.proc.send_signal(signal.SIGKILL)
+        server.proc.wait(30)
+        wait_for(lambda: not _alive(pid), "the orphaned worker to end", 30)
+    with served(tmp_path, env=env) as server:
+        http = httpx.Client(base_url=server.base, timeout=60.0)
+        assert http.get(f"/api/runs/{run['id']}").json()["status"] == "interrupted"
+        time.sleep(2.0)  # a worker that outlived its server would have written by now
+        assert http.get(f"/api/runs/{run['id']}").json()["status"] == "interrupted"
+
+
+def test_a_stale_worker_cannot_overwrite_a_reconciled_run(tmp_path: Path) -> None:
+    run_id = "e" * 32
+    with make_client(tmp_path) as c:
+        assert c.get("/api/runs").status_code == 200
+    with sqlite3.connect(tmp_path / "runs.sqlite") as con:
+        con.execute(
+            "INSERT INTO runs (id, scenario, overrides, status, created, owner) VALUES (?, 'x', '{}', ?, 1, 'old')",
+            (run_id, "running"),
+        )
+    with make_client(tmp_path) as c:  # the restart marks it interrupted
+        assert c.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"
+        # the previous instance's worker finishing late changes nothing
+        assert not update(tmp_path / "runs.sqlite", run_id, "old", status="done", progress=1.0)
+        assert c.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"

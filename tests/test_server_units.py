@@ -76,7 +76,7 @@ def test_lease_claim_force_release_and_notification() -> None:
     token, displaced = lease.claim("alice")
     assert displaced is None
     told: list[str] = []
-    lease.listen(token, told.append)
+    lease.attach(token, told.append)
     with pytest.raises(LeaseError) as held:
         lease.claim("bob")
     assert held.value.status == 409
@@ -84,12 +84,12 @@ def test_lease_claim_force_release_and_notification() -> None:
     assert displaced == "alice" and told and "bob" in told[0]
     with pytest.raises(LeaseError) as revoked:
         lease.check(token)
-    assert revoked.value.status == 409
+    assert revoked.value.status == 403 and "bob" in str(revoked.value)
     with pytest.raises(LeaseError) as unknown:
         lease.check("whatever")
     assert unknown.value.status == 403
     lease.release(new)
-    assert lease.status() == (None, None)
+    assert lease.status().pilot is None
 
 
 def test_library_messages_become_locations_and_paths_are_found() -> None:

@@ -32,7 +32,6 @@ CASES: list[tuple[str, str, Any, str, str]] = [
     ("post", "/api/teleop/command", {"token": TOKEN, "twist": ["a", 0, 0, 0, 0, 0]}, "twist", "number"),
     ("post", "/api/teleop/command", {"token": TOKEN, "twist": [1e9, 0, 0, 0, 0, 0]}, "twist", "100"),
     ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "frame": "moon"}, "frame", "tool"),
-    ("post", "/api/teleop/command", {"twist": [0] * 6}, "token", "required"),
     ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "seq": -1}, "seq", "0"),
     ("post", "/api/teleop/command", {"token": TOKEN, "twist": [0] * 6, "extra": 1}, "extra", "not permitted"),
     ("post", "/api/teleop/command", "{not json", "body", "JSON"),
@@ -48,12 +47,51 @@ CASES: list[tuple[str, str, Any, str, str]] = [
     ("put", "/api/sim/speed", {"factor": 1000}, "factor", "100"),
     ("put", "/api/sim/speed", {"factor": "fast"}, "factor", "max"),
     ("patch", "/api/control/settings", {"smc": {"lamda": 1.0}}, "lamda", "not permitted"),
-    ("patch", "/api/control/settings", {"smc": {"lambda": -1.0}}, "lambda", "> 0"),
+    ("patch", "/api/control/settings", {"smc": {"lambda": -1.0}}, "lambda", "0.1"),
     ("patch", "/api/control/settings", {"smc": {"Kd": [1.0] * 11}}, "Kd", "12"),
-    ("patch", "/api/control/settings", {"kinematic": {"max_ee_speed": 0.0}}, "max_ee_speed", "> 0"),
-    ("patch", "/api/control/settings", {"kinematic": {"joint_weight_decay": 1.5}}, "joint_weight_decay", "(0, 1)"),
+    ("patch", "/api/control/settings", {"kinematic": {"max_ee_speed": 0.0}}, "max_ee_speed", "0.001"),
+    ("patch", "/api/control/settings", {"kinematic": {"joint_weight_decay": 1.5}}, "joint_weight_decay", "0.999"),
     ("patch", "/api/control/settings", {"vehicle_events": {"psi_i_deg": 60.0}}, "psi_s_deg", "psi_i_deg <"),
-    ("patch", "/api/control/settings", {"vehicle_events": {"wi_radius": 3.0}}, "wi_radius", "inside W_s"),
+    ("patch", "/api/control/settings", {"vehicle_events": {"wi_radius": 0.9}}, "wi_radius", "inside W_s"),
+    ("patch", "/api/control/settings", {"vehicle_events": {"wi_radius": 3.0}}, "wi_radius", "1"),
+    # issue 11, item 5: values of the right sign but no physical meaning, and loose types
+    ("patch", "/api/control/settings", {"smc": {"lambda": 1e308}}, "lambda", "50"),
+    ("patch", "/api/control/settings", {"smc": {"c": 1e300}}, "c", "100"),
+    ("patch", "/api/control/settings", {"smc": {"Kq": [1e300] * 6}}, "Kq", "100"),
+    ("patch", "/api/control/settings", {"smc": {"Kd": [0.0] * 12}}, "Kd", "0.1"),
+    ("patch", "/api/control/settings", {"smc": {"Ks": [0.0] * 12}}, "Ks", "0.1"),
+    ("patch", "/api/control/settings", {"smc": {"tau_limit": 1e-9}}, "tau_limit", "10"),
+    ("patch", "/api/control/settings", {"smc": {"tau_limit": False}}, "tau_limit", "number"),
+    ("patch", "/api/control/settings", {"kinematic": {"joint_margin": 10.0}}, "joint_margin", "0.3"),
+    ("patch", "/api/control/settings", {"kinematic": {"max_ee_speed": 1e6}}, "max_ee_speed", "1"),
+    ("patch", "/api/control/settings", {"kinematic": {"filter_zeta_d": "yes"}}, "filter_zeta_d", "boolean"),
+    ("patch", "/api/control/settings", {"kinematic": {"clik_gain": "2"}}, "clik_gain", "number"),
+    ("post", "/api/teleop/command", {"token": TOKEN, "twist": [True, 0, 0, 0, 0, 0]}, "twist", "number"),
+    ("post", "/api/teleop/estop", {"engaged": 1}, "engaged", "boolean"),
+    ("post", "/api/sim/step", {"count": 2.0}, "count", "integer"),
+    ("post", "/api/teleop/claim", r'{"pilot": "\ud800"}', "pilot", "unicode"),
+    ("post", "/api/runs", r'{"scenario": "x", "overrides": {"description": "\ud800"}}', "overrides", "unicode"),
+    (
+        "post",
+        "/api/runs",
+        {"scenario": "thesis-4.2-smc", "overrides": {"current": {"velocity_inertial": [50.0, 0, 0]}}},
+        "velocity_inertial",
+        "5",
+    ),
+    (
+        "post",
+        "/api/runs",
+        {"scenario": "thesis-4.2-smc", "overrides": {"control": {"smc": {"lambda": 1e308}}}},
+        "lambda",
+        "50",
+    ),
+    (
+        "post",
+        "/api/runs",
+        {"scenario": "thesis-4.2-smc", "overrides": {"control": {"kinematic": {"filter_zeta_d": 1}}}},
+        "filter_zeta_d",
+        "boolean",
+    ),
     ("patch", "/api/control/settings", '{"smc": {"c": Infinity}}', "c", "finite"),
     ("post", "/api/runs", {"scenario": "../../etc/passwd"}, "scenario", "pattern"),
     ("post", "/api/runs", {"scenario": "no-such-scenario"}, "scenario", "unknown scenario"),
@@ -90,7 +128,8 @@ def test_settings_models_cover_every_library_setting() -> None:
     ):
         names = {f.alias or n for n, f in model.model_fields.items()}
         library = {"lambda" if f.name == "lam" else f.name for f in fields(config)} - {"workspace_mesh"}
-        assert names == library, model.__name__
+        # every API setting is a library setting (one added to the library is exposed once it has a range)
+        assert names <= library, (model.__name__, names - library)
         patch = getattr(models, model.__name__.replace("Settings", "Patch"))
         assert set(patch.model_fields) == set(model.model_fields)
 
@@ -132,9 +171,17 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
     models.ErrorItem: {"loc": ["body", "twist", 0], "msg": "Input should be a finite number", "type": "finite_number"},
     models.ErrorResponse: {"detail": [{"loc": ["body"], "msg": "m", "type": "t"}]},
     models.ClaimRequest: {"pilot": "alice", "force": True},
-    models.ClaimResponse: {"token": "abc", "pilot": "alice", "took_over_from": "bob"},
+    models.ClaimResponse: {"token": "abc", "pilot": "alice", "took_over_from": "bob", "idle_expiry": 30.0},
     models.ReleaseRequest: {"token": "abc"},
-    models.LeaseStatus: {"held": True, "pilot": "alice", "held_for": 2.5},
+    models.LeaseStatus: {
+        "held": True,
+        "pilot": "alice",
+        "held_for": 2.5,
+        "idle_for": 1.0,
+        "expires_in": 29.0,
+        "yours": False,
+        "revoked": "",
+    },
     models.TwistMessage: {"twist": [0.1, 0, 0, 0, 0, -0.2], "frame": "vehicle", "seq": 4},
     models.TeleopCommand: {"twist": [0.1, 0, 0, 0, 0, 0], "frame": "world", "seq": None, "token": "abc"},
     models.CommandAck: {
@@ -149,7 +196,7 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
     models.LeaseRevoked: {"reason": "taken over by 'bob'"},
     models.WsError: {"status": 422, "detail": [{"loc": ["body", "twist"], "msg": "m", "type": "too_short"}]},
     models.EstopRequest: {"engaged": False},
-    models.EstopStatus: {"engaged": True},
+    models.EstopStatus: {"engaged": True, "tick": 10, "t": 0.08},
     models.LoopStats: STATE["loop"],
     models.SimStatus: {"t": 1.0, "paused": True, "diverged": True, "reason": "blew up", "speed": None},
     models.StepRequest: {"count": 10},
@@ -168,6 +215,8 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
     models.KinematicPatch: {"max_ee_speed": 0.3},
     models.VehicleEventsPatch: {"ws_center": [1.3, 0.0, -0.2]},
     models.ControlSettingsPatch: {"smc": {"c": 10.0}, "vehicle_events": {"k_lin": 0.5}},
+    models.ScenarioControlOverrides: {"kinematic_only": True, "smc": {"tau_limit": 4000.0}},
+    models.ScenarioCurrentOverrides: {"velocity_inertial": [0.4, 0.1, 0.0]},
     models.ScenarioInfo: {"name": "thesis-4.2-smc", "file": "thesis-4.2-smc.toml"},
     models.ScenarioList: {"scenarios": [{"name": "a", "file": "a.toml"}]},
     models.RunRequest: {"scenario": "thesis-4.2-smc", "overrides": {"control": {"smc": {"lambda": 5.0}}}},
@@ -179,7 +228,7 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
 def test_every_payload_model_round_trips() -> None:
     payloads = {
         obj for _, obj in inspect.getmembers(models, inspect.isclass)
-        if issubclass(obj, models.Payload) and obj is not models.Payload
+        if issubclass(obj, models.Payload) and obj not in (models.Payload, models.Request)
     }  # fmt: skip
     assert payloads == set(EXAMPLES), "every payload model needs an example here"
     for model, example in EXAMPLES.items():

@@ -19,6 +19,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a te
 ROOT = Path(__file__).resolve().parent.parent
 ARTIFACTS = ROOT / "test-artifacts"  # git-ignored; CI keeps it
 WAIT = 30.0  # s: generous bound of every event-based wait
+LEASE_IDLE = 3.0  # s: short, so a closed console's lease frees itself within the test
 CHROME_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -27,7 +28,8 @@ CHROME_ARGS = [
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with served(tmp_path_factory.mktemp("runs")) as run:
+    # loopback without an API key: the console claims a free lease as a new user would
+    with served(tmp_path_factory.mktemp("runs"), env={"UVMS_LEASE_IDLE": str(LEASE_IDLE)}) as run:
         yield run.base
 
 
@@ -42,8 +44,13 @@ def browser() -> Iterator[Any]:
 @pytest.fixture
 def http(base: str) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=base, timeout=WAIT) as client:
-        client.post("/api/teleop/estop", json={"engaged": False})
-        client.post("/api/sim/reset")
+        # a free lease (a closed page's lease expires by itself) lets this script release the
+        # e-stop and reset; then it gives the lease back for the page under test
+        r = _wait_for("a free lease", lambda: (r := client.post("/api/teleop/claim")).status_code == 200 and r)
+        pilot = {"Authorization": "Bearer " + r.json()["token"]}
+        client.post("/api/teleop/estop", json={"engaged": False}, headers=pilot)
+        client.post("/api/sim/reset", headers=pilot)
+        client.post("/api/teleop/release", headers=pilot)
         yield client
 
 
@@ -250,3 +257,64 @@ def test_latched_joystick_keeps_driving_until_zeroed(console: tuple[Any, list[st
     page.click("#stop")
     _stopped_by_page(page, http)
     assert errors == []
+
+
+def _message(page: Any, words: str) -> None:
+    page.wait_for_function(f"document.getElementById('message').textContent.includes({words!r})", timeout=WAIT * 1000)
+
+
+def _shot(page: Any, name: str) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / name).write_bytes(page.screenshot())
+
+
+def test_a_closed_consoles_lease_expires_and_a_reload_keeps_its_own(
+    browser: Any, base: str, http: httpx.Client
+) -> None:
+    first = browser.new_page(viewport={"width": 1280, "height": 720})
+    first.goto(base + "/?scene=0")
+    first.wait_for_selector("#link.ok", timeout=WAIT * 1000)
+    _claim(first)
+    first.reload()  # a reload gets its own lease back (sessionStorage), no force needed
+    first.wait_for_selector("#teleop-link.ok", timeout=WAIT * 1000)
+    _message(first, "resumed")
+    assert first.inner_text("#lease") == "control: you" and first.is_enabled("#release")
+    first.close()  # the tab dies without releasing
+    second = browser.new_page(viewport={"width": 1280, "height": 720})
+    errors: list[str] = []
+    second.on("pageerror", lambda e: errors.append(str(e)))
+    second.goto(base + "/?scene=0")
+    second.wait_for_function("document.getElementById('lease').textContent.includes('free in')", timeout=WAIT * 1000)
+    _shot(second, "web-lease-held-by-other.png")
+    # the other console's lease expires after LEASE_IDLE without its socket: shown, then claimable
+    second.wait_for_function("document.getElementById('lease').textContent === 'control: free'", timeout=WAIT * 1000)
+    _claim(second)
+    assert second.inner_text("#lease") == "control: you"
+    second.click("#release")
+    second.wait_for_selector("#claim:enabled", timeout=WAIT * 1000)
+    second.close()
+    assert errors == []
+
+
+def test_only_the_pilot_releases_the_estop_and_a_lost_lease_is_shown(
+    console: tuple[Any, list[str]], http: httpx.Client
+) -> None:
+    page, errors = console
+    page.click("#estop")  # anyone may engage it
+    _wait_for("the e-stop", lambda: http.get("/api/teleop/estop").json()["engaged"])
+    page.wait_for_selector("#estop.engaged", timeout=WAIT * 1000)
+    page.click("#estop")  # but not release it without holding control
+    _message(page, "Only the pilot may release the e-stop")
+    _shot(page, "web-estop-release-refused.png")
+    assert http.get("/api/teleop/estop").json()["engaged"] is True
+    _claim(page)
+    page.click("#estop")
+    _wait_for("the e-stop released", lambda: not http.get("/api/teleop/estop").json()["engaged"])
+    # the lease ends behind the console's back (here: released with its own token by a script)
+    token = page.evaluate("window.uvmsConsole.ui.token")
+    assert http.post("/api/teleop/release", headers={"Authorization": "Bearer " + token}).status_code == 200
+    _message(page, "Control lost")
+    _shot(page, "web-control-lost.png")
+    page.wait_for_selector("#claim:enabled", timeout=WAIT * 1000)
+    # the refused release is logged by the browser as a failed resource load, nothing else
+    assert [e for e in errors if "status of 401" not in e and "status of 403" not in e] == []

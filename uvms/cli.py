@@ -59,6 +59,18 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--deadman", type=float, default=None, help="pilot timeout [s] (default 0.3, env UVMS_DEADMAN)")
     serve.add_argument("--max-queued-runs", type=int, default=None, help="queued+running runs before 429 (default 4)")
     serve.add_argument("--model", default=None, help="parameter TOML (default: the reference UVMS)")
+    serve.add_argument(
+        "--api-key",
+        default=None,
+        help="key for scripted clients (Authorization: Bearer KEY); required off loopback (env UVMS_API_KEY, "
+        "which keeps it out of the process list)",
+    )
+    serve.add_argument(
+        "--allowed-hosts", default=None, help="extra Host header names served, comma-separated (env UVMS_ALLOWED_HOSTS)"
+    )
+    serve.add_argument(
+        "--lease-idle", type=float, default=None, help="idle lease expiry [s] (default 30, env UVMS_LEASE_IDLE)"
+    )
     serve.set_defaults(func=_serve)
     bench = sub.add_parser("bench", help="print speed figures and ratios against baselines")
     bench.add_argument(

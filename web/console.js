@@ -6,6 +6,12 @@
   const $ = (id) => document.getElementById(id);
   const SEND_HZ = 40; // steady stream while active: well above what the 300 ms deadman needs
   const FINE = 0.25; // Shift
+  const LEASE_POLL_MS = 2000; // how often the lease is looked at (expiry, takeover)
+  // per tab: a reload gets its own lease back; another tab is another pilot
+  const store = {
+    get: (k) => { try { return sessionStorage.getItem(k); } catch (_) { return null; } },
+    set: (k, v) => { try { if (v) sessionStorage.setItem(k, v); else sessionStorage.removeItem(k); } catch (_) { /* private mode */ } },
+  };
   const DEG = 180 / Math.PI;
 
   // -- state of the console ------------------------------------------------------------------
@@ -26,10 +32,13 @@
     m.className = "message " + (cls || "");
   }
 
-  async function api(method, path, body) {
+  // credentials travel as "Authorization: Bearer": the lease token, or the API key where asked for
+  async function api(method, path, body, credential) {
+    const headers = body ? { "Content-Type": "application/json" } : {};
+    const cred = credential === undefined ? ui.token : credential;
+    if (cred) headers.Authorization = "Bearer " + cred;
     const r = await fetch(path, {
-      method, headers: body ? { "Content-Type": "application/json" } : {},
-      body: body ? JSON.stringify(body) : undefined, keepalive: method === "POST",
+      method, headers, body: body ? JSON.stringify(body) : undefined, keepalive: method === "POST",
     });
     let data = null;
     try { data = await r.json(); } catch (_) { /* empty body */ }
@@ -197,16 +206,26 @@
   $("release").addEventListener("click", release);
   async function claim(force) {
     try {
-      const r = await api("POST", "/api/teleop/claim", { pilot: "web console", force });
-      ui.token = r.token;
-      openTeleop();
-      setLease("you", "ok");
-      $("claim").disabled = true; $("release").disabled = false;
+      const r = await api("POST", "/api/teleop/claim", { pilot: "web console", force }, store.get("uvms-api-key"));
+      holdLease(r.token);
       say(r.took_over_from ? `Took control over from ${r.took_over_from}.` : "You hold control.");
     } catch (e) {
-      if (e.status === 409 && confirm(`Someone else holds control (${e.message}). Take over?`)) return claim(true);
-      say("Claim refused: " + e.message, "bad-text");
+      if (e.status === 409) {
+        if (confirm("Someone else holds control. Take it over? (needs the server's API key)")) return claim(true);
+        say("Control is held by another pilot: it frees itself once idle, or take it over with the API key.", "warn-text");
+      } else if (e.status === 401 || e.status === 403) {
+        const key = window.prompt("This needs the server's API key (uvms serve --api-key):");
+        if (key) { store.set("uvms-api-key", key.trim()); return claim(force); }
+        say("Claim refused: " + e.message, "bad-text");
+      } else say("Claim refused: " + e.message, "bad-text");
     }
+  }
+  function holdLease(token) {
+    ui.token = token;
+    store.set("uvms-lease-token", token);
+    openTeleop();
+    setLease("you", "ok");
+    $("claim").disabled = true; $("release").disabled = false;
   }
   async function release() {
     zeroAll();
@@ -214,11 +233,12 @@
     dropLease();
     if (ui.teleop) ui.teleop.close(); // the server zeroes the command when the socket closes
     ui.teleop = null;
-    try { await api("POST", "/api/teleop/release", { token }); say("Control released."); }
+    try { await api("POST", "/api/teleop/release", null, token); say("Control released."); }
     catch (e) { say("Release: " + e.message, "warn-text"); }
   }
   function dropLease() {
     ui.token = null; ui.sentZero = true;
+    store.set("uvms-lease-token", null);
     $("claim").disabled = false; $("release").disabled = true;
     setLease("free", "");
     $("teleop-link").textContent = "teleop: off"; $("teleop-link").className = "pill";
@@ -249,23 +269,42 @@
       ui.teleop = null;
       if (ev.code === 4409 || ev.code === 4403 || ev.code === 4401) {
         dropLease(); zeroAll();
-        say(ev.code === 4409 ? "Control taken over by another pilot." : "Not holding control: " + (ev.reason || "lease lost"), "bad-text");
+        say(ev.code === 4409 ? "Control taken over by another pilot." : "Control lost: " + (ev.reason || "lease lost"), "bad-text");
       } else if (ui.token) { // a network blip: reconnect with the same lease
         pill.textContent = "teleop: reconnecting"; pill.className = "pill bad";
         setTimeout(() => { if (ui.token && !ui.teleop) openTeleop(); }, 500);
       }
     };
   }
-  window.addEventListener("pagehide", () => {
-    if (ui.token) api("POST", "/api/teleop/release", { token: ui.token }).catch(() => {});
-  });
+  // No release on pagehide: a reload must keep the lease (the token is in sessionStorage). A closed
+  // tab's socket closes, which zeroes the command at once; the idle lease then expires by itself.
+
+  // The lease, looked at every LEASE_POLL_MS: who holds it, when an idle one frees itself, and
+  // whether ours ended (expired, taken over) while this console was not told over its socket.
+  async function pollLease() {
+    let l;
+    try { l = await api("GET", "/api/teleop/lease"); } catch (_) { return; }
+    if (ui.token && l.yours === false) {
+      dropLease(); zeroAll();
+      if (ui.teleop) { const ws = ui.teleop; ui.teleop = null; ws.close(); }
+      say("Control lost: " + (l.revoked || "another pilot holds it") + ".", "bad-text");
+    }
+    if (ui.token) return;
+    if (!l.held) { setLease("free", ""); return; }
+    const expiry = l.expires_in === null ? "" : `, free in ${Math.ceil(l.expires_in)} s`;
+    setLease(`${l.pilot} (other${expiry})`, "warn");
+  }
+  setInterval(pollLease, LEASE_POLL_MS);
 
   // -- e-stop ----------------------------------------------------------------------------------
   $("estop").addEventListener("click", () => setEstop(!ui.estop));
   async function setEstop(engaged) {
     if (engaged) zeroAll();
     try { showEstop((await api("POST", "/api/teleop/estop", { engaged })).engaged); }
-    catch (e) { say("E-stop request failed: " + e.message, "bad-text"); }
+    catch (e) {
+      if (!engaged && (e.status === 401 || e.status === 403)) say("Only the pilot may release the e-stop: claim control first.", "bad-text");
+      else say("E-stop request failed: " + e.message, "bad-text");
+    }
   }
   function showEstop(on) {
     ui.estop = on;
@@ -353,10 +392,15 @@
       ui.psiI = c.vehicle_events.psi_i_deg; ui.psiS = c.vehicle_events.psi_s_deg;
       ui.jointMargin = c.kinematic.joint_margin;
     } catch (_) { /* keep the defaults */ }
-    try {
-      const l = await api("GET", "/api/teleop/lease");
-      if (l.held) setLease(l.pilot + " (other)", "warn");
-    } catch (_) { /* shown on claim */ }
+    const saved = store.get("uvms-lease-token");
+    if (saved) { // a reload: take our own lease back if it is still ours
+      try {
+        const l = await api("GET", "/api/teleop/lease", null, saved);
+        if (l.yours) { holdLease(saved); say("You hold control (resumed after the reload)."); }
+        else { store.set("uvms-lease-token", null); say("Your control ended: " + (l.revoked || "the lease is gone") + ".", "warn-text"); }
+      } catch (_) { /* shown on claim */ }
+    }
+    pollLease();
   }
   window.uvmsConsole = { ui, twist, tick }; // for debugging from the devtools console
   start();

@@ -31,13 +31,18 @@
     let overrides;
     try { overrides = JSON.parse($("overrides").value || "{}"); }
     catch (e) { $("message").textContent = "overrides are not JSON: " + e.message; return; }
+    // starting a run takes the lease token (this tab's console holds control) or the API key
+    let credential = null;
+    try { credential = sessionStorage.getItem("uvms-lease-token") || sessionStorage.getItem("uvms-api-key"); } catch (_) { /* none */ }
+    const headers = { "Content-Type": "application/json" };
+    if (credential) headers.Authorization = "Bearer " + credential;
     const r = await fetch("/api/runs", {
-      method: "POST", headers: { "Content-Type": "application/json" },
-      body: JSON.stringify({ scenario: $("scenario").value, overrides }),
+      method: "POST", headers, body: JSON.stringify({ scenario: $("scenario").value, overrides }),
     });
     const body = await r.json();
-    $("message").textContent = r.ok ? `started ${body.id}` :
-      "refused: " + (Array.isArray(body.detail) ? body.detail.map((d) => d.msg).join("; ") : body.detail);
+    const why = Array.isArray(body.detail) ? body.detail.map((d) => d.msg).join("; ") : body.detail;
+    $("message").textContent = r.ok ? `started ${body.id}` : (r.status === 401 || r.status === 403)
+      ? "Starting a run needs control: claim it in the console (in this tab) first, or the API key." : "refused: " + why;
     loadRuns();
   });
   loadScenarios();

@@ -1,4 +1,9 @@
-"""The live-tunable controller settings: read them all, change any subset (validated like a TOML file)."""
+"""The live-tunable controller settings: read them all, change any subset, restore the defaults.
+
+A patch is checked twice: each key against its range (``models.SETTING_RANGES``, strict types),
+then the whole as a parameter file's [control] section (e.g. psi_i_deg < psi_s_deg, W_i inside
+W_s). Changing takes the lease holder's token or the API key.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,17 @@ from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Depends
+from pydantic import BaseModel
 
-from server.models import ControlSettings, ControlSettingsPatch, ErrorResponse
+from server.auth import REFUSALS, Control
+from server.models import (
+    ControlSettings,
+    ControlSettingsPatch,
+    ErrorResponse,
+    KinematicSettings,
+    SMCSettings,
+    VehicleEventsSettings,
+)
 from server.services import Services, await_action, error, services, uvms_error_loc
 from uvms import ConfigError, ControlConfig, WorkspaceError
 
@@ -22,12 +36,19 @@ def settings_payload(config: ControlConfig) -> ControlSettings:
     plain = config.as_dict()
     smc = dict(plain["smc"])
     smc["lambda"] = smc.pop("lam")
-    vehicle = {k: v for k, v in plain["vehicle"].items() if k != "workspace_mesh"}
+    vehicle = dict(plain["vehicle"])
     # as in the TOML: 0 stands for "no limit" (JSON has no infinity)
     vehicle["acceleration_limit"] = [0.0 if math.isinf(a) else a for a in vehicle["acceleration_limit"]]
-    return ControlSettings.model_validate(
-        {"control_period": config.dt, "smc": smc, "kinematic": plain["kinematic"], "vehicle_events": vehicle}
-    )
+    # only the settings the API has a range for (a library setting added later is not exposed yet)
+    sections: dict[str, tuple[dict[str, Any], type[BaseModel]]] = {
+        "smc": (smc, SMCSettings), "kinematic": (plain["kinematic"], KinematicSettings),
+        "vehicle_events": (vehicle, VehicleEventsSettings),
+    }  # fmt: skip
+    payload: dict[str, Any] = {"control_period": config.dt}
+    for name, (values, model) in sections.items():
+        known = {f.alias or k for k, f in model.model_fields.items()}
+        payload[name] = {k: v for k, v in values.items() if k in known}
+    return ControlSettings.model_validate(payload)
 
 
 def patch_table(body: ControlSettingsPatch) -> dict[str, Any]:
@@ -50,7 +71,7 @@ def get_settings(svc: Svc) -> ControlSettings:
     return settings_payload(svc.loop.sim.config)
 
 
-@router.patch("/settings", responses={422: {"model": ErrorResponse}})
+@router.patch("/settings", dependencies=[Control], responses={**REFUSALS, 422: {"model": ErrorResponse}})
 async def patch_settings(body: ControlSettingsPatch, svc: Svc) -> ControlSettings:
     """Change any subset of the settings, from the next control period on.
 
@@ -71,4 +92,12 @@ async def patch_settings(body: ControlSettingsPatch, svc: Svc) -> ControlSetting
             except WorkspaceError as exc:
                 raise error(422, ["body", "vehicle_events", "wi_radius"], str(exc)) from None
         await await_action(svc.loop.reconfigure(config))
+        return settings_payload(svc.loop.sim.config)
+
+
+@router.post("/settings/defaults", dependencies=[Control], responses=REFUSALS)
+async def restore_defaults(svc: Svc) -> ControlSettings:
+    """Put every setting back to the values the server started with (the model's parameter file)."""
+    async with svc.settings_lock:
+        await await_action(svc.loop.reconfigure(svc.default_config))
         return settings_payload(svc.loop.sim.config)

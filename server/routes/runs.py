@@ -1,4 +1,9 @@
-"""Scenario runs over REST: the shipped scenarios, queueing a headless run, its record and its files."""
+"""Scenario runs over REST: the shipped scenarios, queueing a headless run, its record and its files.
+
+Starting and deleting a run takes the lease holder's token or the API key. Overrides are checked
+in full before anything is stored: their ``control`` and ``current`` tables against the same
+ranges as the live settings, then the whole scenario as the file itself would be.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,22 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Path
 from fastapi.responses import FileResponse, Response
+from pydantic import BaseModel, ValidationError
 
-from server.models import ErrorResponse, RunInfo, RunList, RunRequest, SafeName, ScenarioInfo, ScenarioList
+from server.auth import REFUSALS, Control
+from server.errors import validation_items
+from server.models import (
+    ErrorResponse,
+    RunInfo,
+    RunList,
+    RunRequest,
+    SafeName,
+    ScenarioControlOverrides,
+    ScenarioCurrentOverrides,
+    ScenarioInfo,
+    ScenarioList,
+)
+from server.routes.control import patch_table
 from server.runs import QueueFull, RunManager
 from server.services import Services, error, services
 from uvms import ConfigError
@@ -54,22 +73,55 @@ def scenarios() -> ScenarioList:
     return ScenarioList(scenarios=[ScenarioInfo(name=n, file=p.name) for n, p in shipped_scenarios().items()])
 
 
-@router.post("/runs", status_code=202, responses={422: {"model": ErrorResponse}, 429: {"model": ErrorResponse}})
+OVERRIDE_TABLES: dict[str, type[BaseModel]] = {"control": ScenarioControlOverrides, "current": ScenarioCurrentOverrides}
+
+
+def ranged_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` with its ``control`` and ``current`` tables checked against the live settings' ranges.
+
+    Returns the overrides to hand to the scenario loader (``tau_limit: null`` becomes the file
+    format's 0, "no limit").
+
+    Raises:
+        HTTPException: 422 naming the key and its limit.
+    """
+    out = dict(overrides)
+    for key, model in OVERRIDE_TABLES.items():
+        if key not in overrides:
+            continue
+        try:
+            model.model_validate(overrides[key])
+        except ValidationError as exc:
+            items = validation_items(exc.errors(), ["body", "overrides", key])
+            raise HTTPException(422, detail=[i.model_dump() for i in items]) from None
+    if isinstance(out.get("control"), dict):
+        control = patch_table(ScenarioControlOverrides.model_validate(out["control"]))["control"]
+        out["control"] = control
+    return out
+
+
+@router.post(
+    "/runs",
+    status_code=202,
+    dependencies=[Control],
+    responses={**REFUSALS, 422: {"model": ErrorResponse}, 429: {"model": ErrorResponse}},
+)
 async def submit(body: RunRequest, runs: Runs) -> RunInfo:
-    """Queue a headless run of a shipped scenario; ``overrides`` are checked like the file itself."""
+    """Queue a headless run of a shipped scenario; ``overrides`` are checked in full before anything is stored."""
     shipped = shipped_scenarios()
     if body.scenario not in shipped:
         raise error(422, ["body", "scenario"], f"unknown scenario {body.scenario!r}; shipped: {', '.join(shipped)}")
     where = path_like(body.overrides, ["body", "overrides"])
     if where is not None:
         raise error(422, where, "file paths are not allowed in overrides (a bare file name inside scenarios/ is)")
+    overrides = ranged_overrides(body.overrides)
     try:
         # validation only (~10 ms); off the event loop all the same
-        await asyncio.to_thread(load_scenario, shipped[body.scenario], body.overrides)
+        await asyncio.to_thread(load_scenario, shipped[body.scenario], overrides)
     except ConfigError as exc:
         raise error(422, ["body", "overrides"], str(exc).replace(str(shipped[body.scenario]), body.scenario)) from None
     try:
-        return await asyncio.to_thread(runs.submit, body.scenario, body.overrides)
+        return await asyncio.to_thread(runs.submit, body.scenario, overrides)
     except QueueFull as exc:
         raise HTTPException(429, detail=str(exc)) from None
 
@@ -98,7 +150,7 @@ async def get_file(run_id: RunId, name: Annotated[SafeName, Path()], runs: Runs)
     return FileResponse(path)
 
 
-@router.delete("/runs/{run_id}", status_code=204, responses=NOT_FOUND)
+@router.delete("/runs/{run_id}", status_code=204, dependencies=[Control], responses={**NOT_FOUND, **REFUSALS})
 async def delete_run(run_id: RunId, runs: Runs) -> Response:
     """Stop the run if it is executing, and delete its record and files."""
     if not await asyncio.to_thread(runs.delete, run_id):

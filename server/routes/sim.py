@@ -1,4 +1,7 @@
-"""Driving the loop itself: pause, resume, single-step, reset, speed; and the ocean current."""
+"""Driving the loop itself: pause, resume, single-step, reset, speed; and the ocean current.
+
+Every change takes the lease holder's token or the API key (``server.auth``).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +9,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
 
+from server.auth import REFUSALS, Control
 from server.loop import Snapshot
 from server.models import CurrentRequest, CurrentState, ErrorResponse, SimStatus, SpeedRequest, StepRequest
 from server.services import Services, await_action, services
@@ -13,7 +17,7 @@ from server.services import Services, await_action, services
 router = APIRouter(prefix="/api", tags=["simulation"])
 
 Svc = Annotated[Services, Depends(services)]
-CONFLICT: dict[int | str, dict[str, Any]] = {409: {"model": ErrorResponse}}
+CONFLICT: dict[int | str, dict[str, Any]] = {**REFUSALS, 409: {"model": ErrorResponse}}
 
 
 def _status(snap: Snapshot) -> SimStatus:
@@ -28,31 +32,31 @@ def status(svc: Svc) -> SimStatus:
     return _status(svc.loop.snapshot)
 
 
-@router.post("/sim/pause")
+@router.post("/sim/pause", dependencies=[Control], responses=REFUSALS)
 async def pause(svc: Svc) -> SimStatus:
     """Stop advancing (the pilot's commands are still taken, for single steps)."""
     return _status(await await_action(svc.loop.pause()))
 
 
-@router.post("/sim/resume")
+@router.post("/sim/resume", dependencies=[Control], responses=REFUSALS)
 async def resume(svc: Svc) -> SimStatus:
     """Advance in real time again; a diverged simulation stays paused until reset."""
     return _status(await await_action(svc.loop.resume()))
 
 
-@router.post("/sim/step", responses=CONFLICT)
+@router.post("/sim/step", dependencies=[Control], responses=CONFLICT)
 async def step(svc: Svc, body: StepRequest | None = None) -> SimStatus:
     """Advance a paused simulation by ``count`` periods at once (409 if running or diverged)."""
     return _status(await await_action(svc.loop.step((body or StepRequest()).count)))
 
 
-@router.post("/sim/reset")
+@router.post("/sim/reset", dependencies=[Control], responses=REFUSALS)
 async def reset(svc: Svc) -> SimStatus:
     """Back to the initial state; clears a divergence, keeps pause, speed and the current."""
     return _status(await await_action(svc.loop.reset()))
 
 
-@router.put("/sim/speed")
+@router.put("/sim/speed", dependencies=[Control], responses=REFUSALS)
 async def speed(body: SpeedRequest, svc: Svc) -> SimStatus:
     """Sim seconds per wall second (0.1 to 100), or "max" for as fast as the machine allows."""
     factor = None if body.factor == "max" else float(body.factor)
@@ -65,7 +69,7 @@ def get_current(svc: Svc) -> CurrentState:
     return CurrentState(velocity=svc.loop.snapshot.current.tolist())
 
 
-@router.put("/environment/current")
+@router.put("/environment/current", dependencies=[Control], responses=REFUSALS)
 async def put_current(body: CurrentRequest, svc: Svc) -> CurrentState:
     """Set the ocean current v_c in F_0 [m/s] (kept across resets)."""
     snap = await await_action(svc.loop.set_current(body.velocity), ["body", "velocity"])

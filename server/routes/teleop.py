@@ -1,15 +1,24 @@
-"""Teleoperation: the pilot's lease, twist commands over REST and WebSocket, the e-stop."""
+"""Teleoperation: the pilot's lease, twist commands over REST and WebSocket, the e-stop.
+
+The teleop WebSocket reads messages as fast as they come and keeps only the latest (coalescing):
+a burst of queued commands is never replayed one by one, and the deadman counts from when a
+message was *received*, so a command that waited longer than the deadman is dropped (answered
+``stale``), not applied.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import time
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
+from server.auth import REFUSALS, AccessError, Credential, check_claim, check_pilot, http_error, presented
 from server.errors import validation_items
 from server.lease import LeaseError
 from server.models import (
@@ -32,49 +41,76 @@ from uvms.simulation import tool_twist
 router = APIRouter(prefix="/api/teleop", tags=["teleop"])
 
 WS_REVOKED = 4409  # close code: the lease was taken over (4000 + the HTTP status)
+WS_UNSUPPORTED = 1003  # close code: a binary frame (the protocol is JSON text)
+READ_SLICE = 0.002  # s the reader may drain queued messages before it lets other tasks run
 _IDENTITY = np.eye(3)
 
 
 def _lease_error(exc: LeaseError) -> HTTPException:
-    return HTTPException(exc.status, detail=str(exc))
+    return http_error(AccessError(exc.status, str(exc))) if exc.status == 403 else HTTPException(exc.status, str(exc))
 
 
-def accept_command(svc: Services, msg: TwistMessage) -> CommandAck:
-    """Clip a validated twist to the configured maxima and hand it to the loop."""
+def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = None, coalesced: int = 0) -> CommandAck:
+    """Clip a validated twist to the configured maxima and hand it to the loop.
+
+    Args:
+        svc: the services.
+        msg: the command.
+        arrival: ``time.perf_counter()`` when it was received (default: now).
+        coalesced: earlier messages it replaced unanswered.
+    """
     kc = svc.loop.sim.config.kinematic  # a frozen dataclass: safe to read from this thread
     # Norms do not depend on the axes they are written in, so clipping in the pilot's own frame
     # (passed as "tool", i.e. unrotated) is exactly the library's clipping in the tool frame.
     twist, clipped = tool_twist(msg.twist, "tool", _IDENTITY, _IDENTITY, (kc.max_ee_speed, kc.max_ee_rate))
-    estop = svc.loop.snapshot.estop
-    if not estop:
-        svc.channel.put(twist, msg.frame, msg.seq)
+    snap = svc.loop.snapshot
+    stale = arrival is not None and time.perf_counter() - arrival > svc.channel.deadman
+    if not snap.estop and not stale:
+        svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival)
     return CommandAck(
         seq=msg.seq, twist=twist.tolist(), frame=msg.frame, clipped=clipped,
-        max_ee_speed=kc.max_ee_speed, max_ee_rate=kc.max_ee_rate, estop=estop,
+        max_ee_speed=kc.max_ee_speed, max_ee_rate=kc.max_ee_rate, estop=snap.estop, stale=stale,
+        coalesced=coalesced,
     )  # fmt: skip
 
 
 Svc = Annotated[Services, Depends(services)]
-REFUSED: dict[int | str, dict[str, Any]] = {403: {"model": ErrorResponse}, 409: {"model": ErrorResponse}}
 
 
-@router.post("/claim", responses={409: {"model": ErrorResponse}})
-def claim(body: ClaimRequest, svc: Svc) -> ClaimResponse:
-    """Become the pilot. 409 if someone else is; ``force`` takes over and notifies them."""
+@router.post("/claim", responses={**REFUSALS, 409: {"model": ErrorResponse}})
+def claim(svc: Svc, creds: Credential, body: ClaimRequest | None = None) -> ClaimResponse:
+    """Become the pilot (an empty body takes the defaults). 409 if someone else is.
+
+    ``force`` takes over (the displaced pilot is notified) and needs the API key; on a server
+    with a key, every claim does.
+    """
+    body = body or ClaimRequest()
+    try:
+        check_claim(svc, presented(creds), body.force)
+    except AccessError as exc:
+        raise http_error(exc) from None
     try:
         token, displaced = svc.lease.claim(body.pilot, body.force)
     except LeaseError as exc:
         raise _lease_error(exc) from None
     if displaced is not None:
         svc.channel.stop()  # the new pilot starts from rest, not from the old pilot's last twist
-    return ClaimResponse(token=token, pilot=body.pilot, took_over_from=displaced)
+    return ClaimResponse(token=token, pilot=body.pilot, took_over_from=displaced, idle_expiry=svc.lease.idle)
 
 
-@router.post("/release", responses=REFUSED)
-def release(body: ReleaseRequest, svc: Svc) -> LeaseStatus:
+def _token(creds: Any, body_token: str | None) -> str | None:
+    """The lease token: the body's if it has one, else the bearer token."""
+    return body_token if body_token is not None else presented(creds)
+
+
+@router.post("/release", responses=REFUSALS)
+def release(svc: Svc, creds: Credential, body: ReleaseRequest | None = None) -> LeaseStatus:
     """Give the lease back; the commanded twist goes to zero."""
+    token = _token(creds, body.token if body is not None else None)
+    if token is None:
+        raise http_error(AccessError(401, "releasing the lease needs its token: send Authorization: Bearer <token>"))
     try:
-        svc.lease.release(body.token)
+        svc.lease.release(token)
     except LeaseError as exc:
         raise _lease_error(exc) from None
     svc.channel.stop()
@@ -82,51 +118,110 @@ def release(body: ReleaseRequest, svc: Svc) -> LeaseStatus:
 
 
 @router.get("/lease")
-def lease(svc: Svc) -> LeaseStatus:
-    """Who holds the lease, and for how long."""
-    pilot, held_for = svc.lease.status()
-    return LeaseStatus(held=pilot is not None, pilot=pilot, held_for=held_for)
+def lease(svc: Svc, creds: Credential) -> LeaseStatus:
+    """Who holds the lease, for how long, and when it expires if idle; with a bearer token, whether it is yours."""
+    view = svc.lease.status(presented(creds))
+    return LeaseStatus(
+        held=view.pilot is not None, pilot=view.pilot, held_for=view.held_for, idle_for=view.idle_for,
+        expires_in=view.expires_in, yours=view.yours, revoked=view.revoked,
+    )  # fmt: skip
 
 
-@router.post("/command", responses=REFUSED)
-def command(body: TeleopCommand, svc: Svc) -> CommandAck:
-    """Set the pilot's twist (latest wins; it decays to zero after the deadman time)."""
+@router.post("/command", responses=REFUSALS)
+def command(body: TeleopCommand, svc: Svc, creds: Credential) -> CommandAck:
+    """Set the pilot's twist (latest wins; it decays to zero after the deadman time).
+
+    The lease token comes as the bearer token or in the body.
+    """
+    token = _token(creds, body.token)
+    if token is None:
+        raise http_error(AccessError(401, "token: a command needs the lease token (bearer or in the body)"))
     try:
-        svc.lease.check(body.token)
+        svc.lease.touch(token)
     except LeaseError as exc:
         raise _lease_error(exc) from None
     return accept_command(svc, body)
 
 
-@router.post("/estop")
-async def estop(body: EstopRequest, svc: Svc) -> EstopStatus:
-    """Engage (anyone may) or release the e-stop: the command is zeroed and the vehicle held."""
-    snap = await await_action(svc.loop.set_estop(body.engaged))
-    return EstopStatus(engaged=snap.estop)
+def _estop_status(svc: Services) -> EstopStatus:
+    snap = svc.loop.snapshot
+    return EstopStatus(engaged=snap.estop, tick=snap.tick, t=snap.telemetry.t)
+
+
+@router.post("/estop", responses=REFUSALS)
+async def estop(svc: Svc, creds: Credential, body: EstopRequest | None = None) -> EstopStatus:
+    """Engage the e-stop (anyone may; in effect at the next tick, ahead of any queued action) or release it.
+
+    Engaged, the command is zeroed and the vehicle held. Only the pilot (the lease holder's
+    token) may release it.
+    """
+    engaged = (body or EstopRequest()).engaged
+    if not engaged:
+        try:
+            check_pilot(svc, presented(creds), "releasing the e-stop")
+        except AccessError as exc:
+            raise http_error(exc) from None
+    snap = await await_action(svc.loop.set_estop(engaged))
+    return EstopStatus(engaged=snap.estop, tick=snap.tick, t=snap.telemetry.t)
 
 
 @router.get("/estop")
 def estop_status(svc: Svc) -> EstopStatus:
     """Whether the e-stop is engaged."""
-    return EstopStatus(engaged=svc.loop.snapshot.estop)
+    return _estop_status(svc)
+
+
+@dataclass
+class _Inbox:
+    """The latest unhandled message of a teleop socket (the reader writes, the handler takes)."""
+
+    text: str | None = None
+    received: float = 0.0
+    coalesced: int = 0
+    closed: bool = False
+    binary: bool = False
+
+
+async def _read(websocket: WebSocket, inbox: _Inbox, arrived: asyncio.Event) -> None:
+    """Read messages as they come, keeping only the latest; yields to other tasks every READ_SLICE."""
+    slice_end = time.perf_counter() + READ_SLICE
+    while True:
+        message = await websocket.receive()
+        now = time.perf_counter()
+        if message["type"] == "websocket.disconnect":
+            inbox.closed = True
+            arrived.set()
+            return
+        text = message.get("text")
+        if text is None:
+            inbox.binary = True
+            arrived.set()
+            return
+        if inbox.text is not None:
+            inbox.coalesced += 1
+        inbox.text, inbox.received = text, now
+        arrived.set()
+        if now > slice_end:  # a flood must not hold the event loop (the e-stop rides on it too)
+            await asyncio.sleep(0)
+            slice_end = time.perf_counter() + READ_SLICE
 
 
 @router.websocket("/ws")
-async def teleop_ws(websocket: WebSocket, token: Annotated[str, Query(max_length=128)]) -> None:
-    """Stream :class:`TwistMessage` JSON (no token); each is answered with a :class:`CommandAck`.
+async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max_length=128)] = None) -> None:
+    """Stream :class:`TwistMessage` JSON (no token); each handled one is answered with a :class:`CommandAck`.
 
-    Refused before the handshake (HTTP 403) without the holder's token. Closing the socket zeroes
-    the command at once; a takeover sends :class:`LeaseRevoked` and closes with code 4409.
+    The token comes in the query (``?token=``, browsers cannot set headers on a WebSocket) or as the
+    bearer token. Refused before the handshake (HTTP 403) without the holder's token. Messages
+    that arrive faster than they are handled are coalesced (the latest wins, ``coalesced`` counts
+    the others). Closing the socket zeroes the command at once; a takeover sends
+    :class:`LeaseRevoked` and closes with code 4409; a binary frame closes with 1003.
     """
     svc = ws_services(websocket)
-    try:
-        svc.lease.check(token)
-    except LeaseError as exc:
-        await websocket.close(code=4000 + exc.status, reason=str(exc)[:120])
-        return
-    await websocket.accept()
+    auth = websocket.headers.get("authorization", "")
+    if token is None and auth.lower().startswith("bearer "):
+        token = auth[7:].strip()[:128] or None
     aio = asyncio.get_running_loop()
-    revoked: asyncio.Future[str] = aio.create_future()
+    revoked: asyncio.Future[Any] = aio.create_future()
 
     def settle(reason: str) -> None:
         if not revoked.done():
@@ -136,35 +231,53 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str, Query(max_length
         aio.call_soon_threadsafe(settle, reason)
 
     try:
-        unsubscribe = svc.lease.listen(token, on_revoked)
-    except LeaseError as exc:  # taken over between the check and here
+        if token is None:
+            raise LeaseError(401, "token: the teleop socket needs the lease token (?token=...)")
+        detach = svc.lease.attach(token, on_revoked)
+    except LeaseError as exc:
         await websocket.close(code=4000 + exc.status, reason=str(exc)[:120])
         return
+    inbox, arrived = _Inbox(), asyncio.Event()
+    reader: asyncio.Task[None] | None = None
     try:
+        await websocket.accept()
+        reader = asyncio.create_task(_read(websocket, inbox, arrived))
         while True:
-            receive = asyncio.ensure_future(websocket.receive_text())
-            await asyncio.wait({receive, revoked}, return_when=asyncio.FIRST_COMPLETED)
+            waiting: asyncio.Future[Any] = asyncio.ensure_future(arrived.wait())
+            await asyncio.wait((waiting, revoked), return_when=asyncio.FIRST_COMPLETED)
+            waiting.cancel()
             if revoked.done():
-                receive.cancel()
+                reader.cancel()
                 with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect):
-                    await receive
+                    await reader
                 await websocket.send_text(LeaseRevoked(reason=revoked.result()).model_dump_json())
                 await websocket.close(code=WS_REVOKED, reason="lease taken over")
                 return
-            await websocket.send_text(_handle_message(svc, receive.result()))
-    except WebSocketDisconnect:
-        pass
+            arrived.clear()
+            if inbox.closed:
+                return
+            if inbox.binary:
+                await websocket.close(code=WS_UNSUPPORTED, reason="binary frames are not accepted: send JSON text")
+                return
+            text, received, coalesced = inbox.text, inbox.received, inbox.coalesced
+            inbox.text, inbox.coalesced = None, 0
+            if text is not None:
+                await websocket.send_text(_handle_message(svc, text, received, coalesced))
+    except (WebSocketDisconnect, ConnectionError, RuntimeError):
+        pass  # the client left mid-answer
     finally:
-        unsubscribe()
+        if reader is not None:
+            reader.cancel()
+        detach()
         with contextlib.suppress(LeaseError):
             svc.lease.check(token)  # only the holder's close may stop the vehicle, not a displaced one's
             svc.channel.stop()
 
 
-def _handle_message(svc: Services, text: str) -> str:
+def _handle_message(svc: Services, text: str, received: float, coalesced: int) -> str:
     """Validate one WebSocket message and apply it; the answer's JSON."""
     try:
         msg = TwistMessage.model_validate_json(text)
     except ValidationError as exc:
         return WsError(status=422, detail=validation_items(exc.errors(), ["body"])).model_dump_json()
-    return accept_command(svc, msg).model_dump_json()
+    return accept_command(svc, msg, received, coalesced).model_dump_json()
