@@ -141,7 +141,7 @@ class Lease:
             self._expire()
             now = time.monotonic()
             held = self._token is not None
-            yours = None if token is None else held and secrets.compare_digest(token, self._token or "")
+            yours = None if token is None else held and _same(token, self._token)
             idle_for = now - self._active if held else None
             expires_in = None
             if held and self._sockets == 0:
@@ -174,7 +174,7 @@ class Lease:
                 listeners = self._listeners.get(token)
                 if listeners is not None and notify in listeners:
                     listeners.remove(notify)
-                    if self._token is not None and secrets.compare_digest(token, self._token):
+                    if self._token is not None and _same(token, self._token):
                         self._sockets = max(0, self._sockets - 1)
                         self._active = time.monotonic()
 
@@ -183,7 +183,7 @@ class Lease:
     # -- under the lock ---------------------------------------------------------------------------
     def _check(self, token: str | None) -> None:
         self._expire()
-        if token is not None and self._token is not None and secrets.compare_digest(token, self._token):
+        if token is not None and self._token is not None and _same(token, self._token):
             return
         if token is not None and token in self._revoked:
             raise LeaseError(403, f"token: no longer valid, {self._revoked[token]}")
@@ -200,7 +200,14 @@ class Lease:
         self._revoked[token] = reason
         while len(self._revoked) > REVOKED_KEPT:
             self._revoked.popitem(last=False)
-        if self._token is not None and secrets.compare_digest(token, self._token):
+        if self._token is not None and _same(token, self._token):
             self._token = self._pilot = None
             self._sockets = 0
         return self._listeners.pop(token, [])
+
+
+def _same(a: str | None, b: str | None) -> bool:
+    """Constant-time equality of two tokens (any text: compared as UTF-8 bytes)."""
+    if a is None or b is None:
+        return False
+    return secrets.compare_digest(a.encode("utf-8", "surrogatepass"), b.encode("utf-8", "surrogatepass"))

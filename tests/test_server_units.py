@@ -113,3 +113,14 @@ def test_cylinder_pose_points_z_along_the_segment() -> None:
         mid, q = segment_pose(a, b)
         assert np.allclose(mid, (a + b) / 2)
         assert np.allclose(rotation_matrix(q)[:, 2], (b - a) / np.linalg.norm(b - a))
+
+
+def test_lease_refuses_any_text_as_a_token() -> None:
+    lease = Lease()
+    token, _ = lease.claim("alice")
+    for bad in ("é" * 10, "\ud800", "", token + "x"):  # found by schemathesis: non-ASCII raised TypeError
+        with pytest.raises(LeaseError) as refused:
+            lease.check(bad)
+        assert refused.value.status == 403
+        assert lease.status(bad).yours is False
+    lease.check(token)
