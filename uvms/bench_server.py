@@ -79,7 +79,7 @@ async def _load(base: str, duration: float) -> dict[str, Any]:
 
     ws_base = base.replace("http://", "ws://")
     async with httpx.AsyncClient(base_url=base, timeout=30.0) as http:
-        token = (await http.post("/api/teleop/claim", json={"pilot": "bench", "force": True})).json()["token"]
+        token = (await http.post("/api/teleop/claim", json={"pilot": "bench"})).json()["token"]  # a fresh server: free
         sent: dict[int, float] = {}
         latencies: list[float] = []
         stop = asyncio.Event()
