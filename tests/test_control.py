@@ -19,7 +19,8 @@ DATA = uvms.model.reference_params_path().parent
 
 @pytest.fixture(scope="module")
 def base() -> ControlConfig:
-    return ControlConfig.reference()
+    """The thesis' loop (preset "thesis"): these tests check the printed scheme; tests/test_pilot.py the pilot's."""
+    return ControlConfig.from_table({"control": {"preset": "thesis"}}, ControlConfig.reference())
 
 
 def config(base, **changes):

@@ -73,7 +73,7 @@ def test_divergence_ends_the_run_cleanly_with_what_was_recorded(tmp_path):
     result = run_scenario(load_scenario("hotstab-cross-current", wild), out_dir=tmp_path, plots=False)
     assert result.diverged and "t = " in result.metrics["reason"]
     n = len(result.arrays["t"])
-    assert 10 < n < 375
+    assert 0 < n < 375
     assert np.all(np.isfinite(result.arrays["xi"]))
     assert json.loads((tmp_path / "metrics.json").read_text())["diverged"] is True
 

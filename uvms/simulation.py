@@ -1,16 +1,22 @@
 """The closed loop: pilot twist -> kinematic control + vehicle events -> SMC -> plant (thesis Fig. 3.1).
 
 Each :meth:`Simulation.step` advances one control period dt:
-1. the pilot's end-effector twist is checked, converted to the tool frame and clipped;
+1. the pilot's end-effector twist is checked, converted to the tool frame and clipped; the
+   command governor (``uvms.control.governor``) takes off what the UVMS cannot follow;
 2. the kinematic controller resolves it at the reference configuration xi_d (it is the
    integrator of eq. 3.49, so the reference stays smooth whatever the plant does): vehicle events
-   give nu_d, the weights W follow the reference joints, eq. 3.48 gives zeta_d', optionally
-   filtered (3.50);
-3. the SMC turns (xi_d, zeta_d, zeta_d_dot) and the measured (xi, zeta) into tau (3.28), held
-   over the period;
-4. the plant is integrated over dt (true parameters, current); the arm has hard joint stops;
-5. xi_d advances with zeta_d (3.49).
-In kinematic-only mode (thesis 4.1) the plant is skipped and follows xi_d exactly.
+   give nu_d (its acceleration within what the thrusters can give), the weights W follow the
+   reference joints, eq. 3.48 gives zeta_d' within the velocity and joint braking bounds
+   (a joint that holds the task back is locked), its rate bounded or filtered (3.50);
+3. the SMC turns (xi_d, zeta_d, zeta_d_dot) and the measured (xi, zeta) into tau (3.28, with
+   integral action), held over the period;
+4. the plant is integrated over dt (true parameters, current); the arm has hard joint stops,
+   inelastic and momentum-conserving (:func:`hard_stop_impulse`);
+5. xi_d advances with zeta_d (3.49), kept within a leash of the measured vehicle;
+6. the watchdog checks the result; a trip, or the e-stop, makes the next periods a controlled
+   stop and hold (:meth:`Simulation._hold`).
+In kinematic-only mode (thesis 4.1) the plant is skipped and follows xi_d exactly. The defaults
+are the pilot-grade loop; ``ControlConfig`` with ``preset = "thesis"`` is the thesis' own.
 
 The loop owns state only: the model, the configuration and the workspace are immutable, and
 :meth:`Simulation.state` / :meth:`Simulation.restore` copy everything needed to replay a run
@@ -27,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from uvms import kinematics
-from uvms.control import governor, kinematic, smc, vehicle
+from uvms.control import governor, kinematic, smc, vehicle, watchdog
 from uvms.control.config import ControlConfig
 from uvms.dynamics import chain, total
 from uvms.errors import CommandError
@@ -57,8 +63,11 @@ class Telemetry(NamedTuple):
         psi_be: [rad]; W_diag: diagonal of W (12,).
         joint_limit_margin: distance of each measured joint to its nearest limit [rad] (6,).
         command: the twist actually resolved, tool frame (6,); command_clipped: it was limited.
-        task_scale: factor applied to the task to respect the vehicle velocity limit (1 = none).
+        task_scale: factor applied to the task to respect the velocity bounds (1 = none).
         joint_stop: joints resting on a hard stop this step, (6,) bool.
+        command_limit: what the command governor took off the pilot's twist, in words ('' = nothing;
+            ``uvms.control.governor``).
+        hold_reason: why the loop is holding ('' = flying): the e-stop, or the watchdog's finding.
     """
 
     t: float
@@ -84,6 +93,8 @@ class Telemetry(NamedTuple):
     command_clipped: bool
     task_scale: float
     joint_stop: np.ndarray
+    command_limit: str
+    hold_reason: str
 
 
 @dataclass
@@ -106,6 +117,9 @@ class LoopState:
     pq_cmd: np.ndarray
     tau: np.ndarray = field(default_factory=lambda: np.zeros(12))
     z: np.ndarray = field(default_factory=lambda: np.zeros(12))
+    trip: str = ""
+    limit_flags: int = 0
+    holding: bool = False
 
 
 def tool_twist(
@@ -202,13 +216,18 @@ class Simulation:
         self._w_vehicle = np.full(6, kc.vehicle_weight)
         self._q_lo = self.model.q_min + kc.joint_margin
         self._q_hi = self.model.q_max - kc.joint_margin
+        # the vehicle's inertia at F_b (it hardly changes with the arm) and the thrust its reference may use
+        self._M_v = np.ascontiguousarray(total.mass_matrix(self.model, self._data, self._xi0)[0:6, 0:6])
+        tl = config.smc.tau_limit
+        self._F_accel = vc.thrust_share * tl if tl is not None and vc.thrust_share > 0.0 else np.inf
         self._q_rate = kc.joint_rate_limit if kc.joint_rate_limit > 0.0 else np.inf
         self._q_accel = kc.joint_accel_limit if kc.joint_accel_limit > 0.0 else np.inf
         # the reference's acceleration bound: the vehicle's (nu_d already obeys it), the joints'
         self._zeta_step = config.dt * np.concatenate([2.0 * vc.acceleration_limit, np.full(6, self._q_accel)])
+        self._watchdog_limits = watchdog.bounds(config.watchdog)
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
-            math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle,
+            math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,
         ])  # fmt: skip
 
     # -- state ---------------------------------------------------------------------------------
@@ -274,8 +293,10 @@ class Simulation:
     def step(self, ee_twist: Any = None, frame: str = "tool") -> Telemetry:
         """Advance one control period with the pilot's end-effector twist (6,) in ``frame``.
 
-        While ``estop`` is set the twist is replaced by zero and the event-based vehicle motion is
-        suspended (its reference decays to rest), so the vehicle holds where it is.
+        While ``estop`` is set, or the watchdog has tripped, the loop holds (:meth:`_hold`): the
+        twist is ignored, the reference brakes the plant to rest and then holds it there. A
+        tripped watchdog lets go at the first non-zero twist once the plant is at rest, or at
+        :meth:`reset`; the e-stop when it is cleared.
 
         Raises:
             CommandError: the twist is not six finite numbers or the frame is unknown (the state
@@ -287,41 +308,48 @@ class Simulation:
         dt = cfg.dt
         g_be_d = self._g_be_d
         R_0b_d = rotation_matrix(st.xi_d[3:7])
-        # the arm is resolved at the measured vehicle pose (compensate_vehicle) or at xi_d (thesis)
-        if kc.compensate_vehicle:
-            R_0b = rotation_matrix(st.xi[3:7])
-            g_0e_k = np.empty((4, 4))
-            g_0e_k[0:3, 0:3] = R_0b @ g_be_d[0:3, 0:3]
-            g_0e_k[0:3, 3] = st.xi[0:3] + R_0b @ g_be_d[0:3, 3]
-            g_0e_k[3] = (0.0, 0.0, 0.0, 1.0)
-        else:
-            R_0b, g_0e_k = R_0b_d, self._g_0e_d
         V_in, clipped = tool_twist(
-            np.zeros(6) if ee_twist is None or self.estop else ee_twist, frame, R_0b, g_be_d[0:3, 0:3],
+            np.zeros(6) if ee_twist is None else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
             (kc.max_ee_speed, kc.max_ee_rate),
         )  # fmt: skip
-        V, limited = self._govern(V_in, R_0b, g_be_d)
+        if self.estop or (st.trip and not (V_in.any() and _at_rest(st.zeta))):
+            return self._hold()
+        if st.holding:
+            st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": ""})
+        J = kinematics.ee_jacobian(m, self._data, st.xi_d)  # body Jacobian: depends on q only
+        V, limited = self._govern(V_in, R_0b_d, g_be_d, J)
 
         # kinematic control (3.2), held to the commanded pose
         pq_cmd = st.pq_cmd.copy()
         V_ref = np.empty(6)
-        kinematic.clik(pq_cmd, g_0e_k, V, kc.clik_gain, kc.clik_max_error, V_ref)
-        events = vehicle.command(
-            st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt, hold=self.estop
-        )
+        kinematic.clik(pq_cmd, self._g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
+        events = vehicle.command(st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt)
+        vehicle.limit_thrust(st.events.nu_d, events.nu_d, self._M_v, self._F_accel, dt)
         weights = kinematic.update_weights(st.weights, st.xi_d[7:13], m.q_min, m.q_max, self._decay)
-        J = kinematics.ee_jacobian(m, self._data, st.xi_d)  # body Jacobian: depends on q only
-        w = np.concatenate([self._w_vehicle * kinematic.arm_dexterity(J, kc.singularity_threshold), weights.w_joint])
+        k_v = (
+            kinematic.arm_dexterity(kinematic.arm_singular(J)[0], kc.singularity_threshold)
+            if kc.singularity_threshold
+            else 1.0
+        )
+        w = np.concatenate([self._w_vehicle * k_v, weights.w_joint])
         J_pinv, _ = kinematic.weighted_pinv(J, w, kc.damping_threshold, kc.damping_max)
-        V_task = V_ref
-        if kc.compensate_vehicle and not cfg.kinematic_only:
-            # the joints take up what the measured vehicle twist differs from its reference
-            V_task = V_ref - J[:, 0:6] @ (st.zeta[0:6] - st.zeta_d[0:6])
         lo, hi = np.empty(12), np.empty(12)
         kinematic.rate_bounds(
             st.xi_d[7:13], self._q_lo, self._q_hi, cfg.vehicle.velocity_limit, self._q_rate, self._q_accel, lo, hi
         )
-        zeta_cmd, task_scale = kinematic.resolve(J, J_pinv, V_task, events.nu_d, lo, hi)
+        zeta_cmd, task_scale, k = kinematic.resolve(J, J_pinv, V_ref, events.nu_d, lo, hi)
+        for _ in range(JOINT_LOCKS):
+            # a joint that holds the whole task back is locked and the task re-solved without it
+            # (saturation in the null space): the others, and the vehicle, take over its share
+            if task_scale >= 1.0 or k < 6:
+                break
+            w_locked = w.copy()
+            w_locked[k] = LOCKED_WEIGHT
+            J_pinv_l, _ = kinematic.weighted_pinv(J, w_locked, kc.damping_threshold, kc.damping_max)
+            zeta_l, scale_l, k_l = kinematic.resolve(J, J_pinv_l, V_ref, events.nu_d, lo, hi)
+            if scale_l <= task_scale:
+                break
+            zeta_cmd, task_scale, k, w = zeta_l, scale_l, k_l, w_locked
         if kc.filter_zeta_d:
             T = kc.zeta_filter_time_constants
             zeta_d_dot = (zeta_cmd - st.zeta_d) / T
@@ -341,15 +369,70 @@ class Simulation:
         if cfg.kinematic_only:
             tau, saturated = self._zeros12, self._no_saturation
             xi_next, zeta_next = xi_d_next.copy(), zeta_d.copy()
-            stop = self._no_stop
+            stop, z = self._no_stop, st.z
         else:
             tau, saturated, xi_next, zeta_next, stop, z = self._control_and_plant(st, zeta_d, zeta_d_dot)
 
         self._state = LoopState(
             t=st.t + dt, xi=xi_next, zeta=zeta_next, xi_d=xi_d_next, zeta_d=zeta_d, zeta_d_dot=zeta_d_dot,
             weights=weights, events=events, current=st.current, pq_cmd=pq_next, tau=tau, z=z,
+            limit_flags=limited,
         )  # fmt: skip
-        self._telemetry = self._make_telemetry(V, clipped, task_scale, saturated, stop, w)
+        tel = self._make_telemetry(V, clipped, task_scale, saturated, stop, w)
+        trip = watchdog.check(self._watchdog_limits, pq_next[0:3], tel.ee_pose, xi_next, xi_d_next, zeta_next)
+        if trip:
+            self._state.trip = trip
+            tel = tel._replace(hold_reason=trip)
+        self._telemetry = tel
+        return tel
+
+    def _hold(self) -> Telemetry:
+        """One period of the e-stop / watchdog hold: brake the plant to rest, then hold it there.
+
+        At the first period of a hold the reference is set to the measured state (xi_d = xi,
+        zeta_d = zeta), whatever it was: a controlled stop starts from what the plant does, not from
+        a reference it may have left. zeta_d then decays to zero with the time constant
+        ``BRAKE_TIME``, no faster than the reference's acceleration bounds, and the SMC tracks that
+        stop; the vehicle reference is kept within ``BRAKE_LEASH`` of the vehicle, so a stop the
+        thrusters cannot follow leaves no gap to come back over. xi_d comes to rest and is held
+        against the current. The commanded pose follows the measured end effector, so the pilot takes over
+        from where it stands; the event-based vehicle motion is suspended.
+        """
+        st, m, cfg = self._state, self.model, self.config
+        dt = cfg.dt
+        if not st.holding:
+            # the stop starts from what the plant does now, whatever the reference was
+            st = LoopState(**{**st.__dict__, "xi_d": st.xi.copy(), "zeta_d": st.zeta.copy(), "holding": True})
+        # exponential decay, no faster than the reference's acceleration bound (what the plant can do)
+        step = np.clip(st.zeta_d * (1.0 - math.exp(-dt / BRAKE_TIME)), -self._zeta_step, self._zeta_step)
+        zeta_d = st.zeta_d - step
+        zeta_d_dot = -step / dt
+        held = LoopState(**{**st.__dict__, "zeta_d": zeta_d, "zeta_d_dot": zeta_d_dot})
+        if cfg.kinematic_only:
+            tau, saturated, xi_next, zeta_next, stop, z = (
+                self._zeros12,
+                self._no_saturation,
+                st.xi_d.copy(),
+                np.zeros(12),
+                self._no_stop,
+                st.z,
+            )
+        else:
+            tau, saturated, xi_next, zeta_next, stop, z = self._control_and_plant(held, zeta_d, zeta_d_dot)
+        xi_d = kinematic.integrate_reference(st.xi_d, zeta_d, dt)
+        kinematic.clamp_joints(xi_d, zeta_d, self._q_lo, self._q_hi)
+        # a stop that the plant cannot follow at once must not leave a gap to come back over
+        kinematic.leash(xi_d, xi_next, *BRAKE_LEASH)
+        g_be, g_0e = np.empty((4, 4)), np.empty((4, 4))
+        chain.ee_poses(m.dh, xi_next, g_be, g_0e)
+        weights = kinematic.update_weights(st.weights, xi_d[7:13], m.q_min, m.q_max, self._decay)
+        events = vehicle.EventState(linear_case=vehicle.HOLD, angular_case=vehicle.HOLD_ANGULAR)
+        self._state = LoopState(
+            **{**held.__dict__, "t": st.t + dt, "xi": xi_next, "zeta": zeta_next, "xi_d": xi_d, "tau": tau, "z": z,
+               "weights": weights, "events": events, "pq_cmd": _pq(g_0e), "limit_flags": 0}
+        )  # fmt: skip
+        w = np.concatenate([self._w_vehicle, weights.w_joint])
+        self._telemetry = self._make_telemetry(np.zeros(6), False, 1.0, saturated, stop, w)
         return self._telemetry
 
     def track(self, xi_d: Any, zeta_d: Any, zeta_d_dot: Any) -> Telemetry:
@@ -377,20 +460,17 @@ class Simulation:
         self._telemetry = self._make_telemetry(np.zeros(6), False, 1.0, saturated, stop, w)
         return self._telemetry
 
-    def _govern(self, V_in: np.ndarray, R_0b: np.ndarray, g_be_d: np.ndarray) -> tuple[np.ndarray, int]:
+    def _govern(self, V_in: np.ndarray, R_0b: np.ndarray, g_be_d: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, int]:
         """The pilot's twist through the command governor (``uvms.control.governor``)."""
         kc, ws, st = self.config.kinematic, self.workspace, self._state
         if not V_in.any():
             return V_in, 0
         p_be = g_be_d[0:3, 3]
         depth = 0.0 if kc.reach_margin <= 0.0 or ws.contains(p_be) else max(-ws.signed_distance(p_be), 0.0)
-        g_0e = self._telemetry.ee_pose
-        e = kinematic.pose_error(st.pq_cmd, g_0e)
-        R_0e = g_0e[0:3, 0:3]
         V = np.empty(6)
         flags = governor.govern(
-            V_in, R_0b, np.ascontiguousarray(g_be_d[0:3, 0:3]), np.ascontiguousarray(p_be), ws.center, depth,
-            st.zeta[0:6], R_0e @ e[0:3], R_0e @ e[3:6], vehicle.psi_be(g_be_d[0:3, 0:3]), self._governor_limits, V,
+            V_in, R_0b, g_be_d, ws.center, depth, st.zeta[0:6], st.pq_cmd, self._telemetry.ee_pose, J,
+            self._governor_limits, V,
         )  # fmt: skip
         return V, flags
 
@@ -400,9 +480,7 @@ class Simulation:
         """SMC at the measured state against (st.xi_d, zeta_d, zeta_d_dot), then the plant over dt."""
         m, cfg = self.model, self.config
         # the estimates are the model's terms at the true current, scaled (thesis 4.2)
-        out = smc.control(
-            m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, st.current, st.z, cfg.dt
-        )
+        out = smc.control(m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, st.current, st.z, cfg.dt)
         xi_next, zeta_next = integrate(m, st.xi, st.zeta, out.tau, st.current, cfg.dt)
         zeta_free = zeta_next.copy()
         stop = kinematic.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
@@ -436,7 +514,8 @@ class Simulation:
             self.workspace.contains(p_be), bool(d @ d < self.workspace.wi_radius**2),
             ev.linear_mode.value, ev.angular_mode.value, ev.linear_reason, ev.angular_reason,
             vehicle.psi_be(g_be_d[0:3, 0:3]), w, np.minimum(q - m.q_min, m.q_max - q),
-            V, clipped, task_scale, stop,
+            V, clipped, task_scale, stop, governor.reasons(st.limit_flags),
+            "e-stop" if self.estop else st.trip,
         )  # fmt: skip
 
 
@@ -457,6 +536,19 @@ def hard_stop_impulse(M: np.ndarray, zeta: np.ndarray, zeta_stopped: np.ndarray)
     Minv_St = np.linalg.solve(M, np.eye(12)[:, idx])
     jump = np.linalg.solve(Minv_St[idx], zeta_stopped[idx] - zeta[idx])
     return zeta + Minv_St @ jump
+
+
+JOINT_LOCKS = 2  # joints that may be locked in one period (kinematic.resolve)
+LOCKED_WEIGHT = 1e9  # the W entry of a locked joint
+BRAKE_TIME = 0.4  # s, time constant of the controlled stop of an e-stop or a watchdog hold
+BRAKE_LEASH = (0.02, 0.01)  # m, rad: how far the vehicle's stopping reference may lead the vehicle
+REST_SPEED = (0.02, 0.01, 0.02)  # [m/s, rad/s, rad/s]: vehicle linear, angular, joints
+
+
+def _at_rest(zeta: np.ndarray) -> bool:
+    """Whether the vehicle and the joints are still (below ``REST_SPEED``)."""
+    v, w, qd = REST_SPEED
+    return bool(zeta[0:3] @ zeta[0:3] < v * v and zeta[3:6] @ zeta[3:6] < w * w and np.max(np.abs(zeta[6:12])) < qd)
 
 
 def _pq(g: np.ndarray) -> np.ndarray:

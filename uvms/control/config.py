@@ -72,10 +72,6 @@ class KinematicConfig:
         singularity_threshold: smallest singular value of the arm's Jacobian below which the
             vehicle weights shrink so the vehicle takes over (``kinematic.arm_dexterity``); 0 keeps
             the thesis' constant vehicle weights.
-        compensate_vehicle: resolve the arm at the *measured* vehicle pose and velocity (beyond the
-            thesis, which resolves it at the reference xi_d and so assumes the vehicle tracks
-            perfectly): the light, fast arm then takes up the heavy vehicle's tracking error, and
-            the end effector stays on its command while the vehicle lags. False: the thesis.
         joint_rate_limit: [rad/s] bound on the reference joint rates; the task is scaled down to
             respect it (``kinematic.resolve``); 0 = none (the thesis).
         joint_accel_limit: [rad/s^2] bound on the reference joint accelerations: the rate of
@@ -85,11 +81,14 @@ class KinematicConfig:
             vehicle falls to zero at this depth (``uvms.control.governor``); 0 = off (the thesis).
         psi_margin_deg: [deg] beyond Psi_s, the rate that drives |psi_be| further falls to zero
             this far out; 0 = off (the thesis).
+        singularity_band: [sigma_0, sigma_1] of the arm's smallest singular value over which the
+            pilot's twist along the arm's weakest direction is scaled from 1 down to 0; [0, 0] = off.
         tracking_band: [m, m] the measured end effector lagging the commanded pose by more than
             the first number scales the command's lagging part down, to zero at the second;
             tracking_band_angle: the same for the attitude [rad]. [0, 0] = off (the thesis).
         vehicle_leash: [m, rad] how far the vehicle reference may lead the measured vehicle
-            (``kinematic.leash``; reference anti-windup); 0 = unbounded (the thesis).
+            (``kinematic.leash``; reference anti-windup: the end effector's error then stays
+            bounded by the tracking governor); 0 = unbounded (the thesis).
     """
 
     vehicle_weight: float = 4000.0
@@ -105,12 +104,12 @@ class KinematicConfig:
     joint_margin: float = 0.02
     clik_gain: float = 2.0
     clik_max_error: np.ndarray = field(default_factory=lambda: np.array([0.02, 0.035]))
-    singularity_threshold: float = 0.3
-    compensate_vehicle: bool = True
+    singularity_threshold: float = 0.0
     joint_rate_limit: float = 1.5
     joint_accel_limit: float = 4.0
     reach_margin: float = 0.3
     psi_margin_deg: float = 30.0
+    singularity_band: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.08]))
     tracking_band: np.ndarray = field(default_factory=lambda: np.array([0.04, 0.08]))
     tracking_band_angle: np.ndarray = field(default_factory=lambda: np.array([0.06, 0.12]))
     vehicle_leash: np.ndarray = field(default_factory=lambda: np.array([0.1, 0.05]))
@@ -133,6 +132,9 @@ class VehicleEventsConfig:
             (6,) [m/s^2, rad/s^2]; 0 = none (the thesis). The default leaves the thrusters room:
             4000 N on 7960 kg + 30 % added mass gives 0.39 m/s^2, 4000 N m about F_b (CG 1 m
             behind it) about 0.22 rad/s^2, and the drag and the arm take their share.
+        thrust_share: the share of ``tau_limit`` the vehicle reference may ask for to accelerate,
+            through the vehicle's inertia (``vehicle.limit_thrust``); the rest is left for drag,
+            the arm's reaction and feedback. 0 = no limit (the thesis).
         return_when_idle: Algorithm 1 as the text of 3.2.2 reads it: outside W_s, an end effector
             that is not moving away from O_s (still, or moving towards it) starts the return to
             W_i. Line 9 of the printed algorithm (alpha_v >= 0) keeps a released end effector
@@ -151,8 +153,47 @@ class VehicleEventsConfig:
     reference_filter_time_constants: np.ndarray = field(default_factory=lambda: np.array([1, 1, 1, 0.9, 0.9, 0.9]))
     velocity_limit: np.ndarray = field(default_factory=lambda: np.array([2, 2, 2, 0.349, 0.349, 0.349]))
     acceleration_limit: np.ndarray = field(default_factory=lambda: np.array([0.15, 0.15, 0.15, 0.08, 0.08, 0.08]))
+    thrust_share: float = 0.4
     return_when_idle: bool = True
     idle_speed: float = 0.01
+
+
+@dataclass(frozen=True)
+class WatchdogConfig:
+    """Bounds past which the loop holds as the e-stop does, and says why (beyond the thesis).
+
+    Attributes:
+        max_ee_error: commanded vs measured end-effector position [m].
+        max_joint_error: reference vs measured joint angle [rad].
+        max_vehicle_speed, max_vehicle_rate: [m/s], [rad/s] of the measured vehicle.
+        max_joint_rate: [rad/s] of any measured joint.
+    Each 0 = not checked (the thesis' runs).
+    """
+
+    max_ee_error: float = 0.25
+    max_joint_error: float = 0.5
+    max_vehicle_speed: float = 3.0
+    max_vehicle_rate: float = 1.0
+    max_joint_rate: float = 4.0
+
+
+PRESETS = ("pilot", "thesis")
+
+# ``[control] preset = "thesis"``: every pilot-grade addition off, the loop of the thesis (with the
+# corrections of the README kept, as they fix the physics). The chapter-4 scenarios use it.
+THESIS: dict[str, Any] = {
+    "smc": {"Ki": [0.0] * 12},
+    "kinematic": {
+        "joint_rate_limit": 0.0, "joint_accel_limit": 0.0, "reach_margin": 0.0, "psi_margin_deg": 0.0,
+        "singularity_band": [0.0, 0.0], "tracking_band": [0.0, 0.0], "tracking_band_angle": [0.0, 0.0],
+        "vehicle_leash": [0.0, 0.0], "singularity_threshold": 0.3,
+    },
+    "vehicle_events": {"acceleration_limit": [0.0] * 6, "thrust_share": 0.0, "return_when_idle": False},
+    "watchdog": {
+        "max_ee_error": 0.0, "max_joint_error": 0.0, "max_vehicle_speed": 0.0, "max_vehicle_rate": 0.0,
+        "max_joint_rate": 0.0,
+    },
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -163,7 +204,10 @@ class ControlConfig:
         dt: control period [s] (the plant is integrated over it with substeps).
         current: default ocean current v_c in F_0 [m/s], (3,).
         kinematic_only: the plant follows xi_d exactly (thesis section 4.1).
+        The defaults are the pilot-grade loop; ``[control] preset = "thesis"`` in a file switches
+        every addition beyond the thesis off (:data:`THESIS`).
         smc, kinematic, vehicle: the three controllers' settings.
+        watchdog: when the loop holds by itself.
     """
 
     dt: float = 0.008
@@ -172,6 +216,7 @@ class ControlConfig:
     smc: SMCConfig = field(default_factory=SMCConfig)
     kinematic: KinematicConfig = field(default_factory=KinematicConfig)
     vehicle: VehicleEventsConfig = field(default_factory=VehicleEventsConfig)
+    watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
 
     @classmethod
     def from_table(cls, table: dict[str, Any], base: ControlConfig | None = None, where: str = "") -> ControlConfig:
@@ -184,7 +229,9 @@ class ControlConfig:
         dt = sim.number("dt", base.dt, minimum=0.0, strict_min=True) if sim.has("dt") else base.dt
         current = top.sub("current", required=False).vector("velocity_inertial", 3, base.current)
         control = top.sub("control", required=False)
-        control.reject_unknown({"smc", "kinematic", "vehicle_events", "kinematic_only"})
+        control.reject_unknown({"smc", "kinematic", "vehicle_events", "kinematic_only", "watchdog", "preset"})
+        if control.has("preset") and control.string("preset", choices=PRESETS) == "thesis":
+            base = cls.from_table({"control": THESIS}, base)
         return replace(
             base,
             dt=dt,
@@ -193,6 +240,7 @@ class ControlConfig:
             smc=_smc(control.sub("smc", required=False), base.smc),
             kinematic=_kinematic(control.sub("kinematic", required=False), base.kinematic),
             vehicle=_vehicle(control.sub("vehicle_events", required=False), base.vehicle),
+            watchdog=_watchdog(control.sub("watchdog", required=False), base.watchdog),
         )
 
     @classmethod
@@ -270,11 +318,11 @@ def _kinematic(f: Fields, base: KinematicConfig) -> KinematicConfig:
         clik_gain=f.number("clik_gain", base.clik_gain, minimum=0.0),
         clik_max_error=f.vector("clik_max_error", 2, base.clik_max_error, minimum=0.0),
         singularity_threshold=f.number("singularity_threshold", base.singularity_threshold, minimum=0.0),
-        compensate_vehicle=f.boolean("compensate_vehicle", base.compensate_vehicle),
         joint_rate_limit=f.number("joint_rate_limit", base.joint_rate_limit, minimum=0.0),
         joint_accel_limit=f.number("joint_accel_limit", base.joint_accel_limit, minimum=0.0),
         reach_margin=f.number("reach_margin", base.reach_margin, minimum=0.0),
         psi_margin_deg=f.number("psi_margin_deg", base.psi_margin_deg, minimum=0.0, maximum=180.0),
+        singularity_band=f.vector("singularity_band", 2, base.singularity_band, minimum=0.0),
         tracking_band=f.vector("tracking_band", 2, base.tracking_band, minimum=0.0),
         tracking_band_angle=f.vector("tracking_band_angle", 2, base.tracking_band_angle, minimum=0.0),
         vehicle_leash=_or_inf(f.vector("vehicle_leash", 2, base.vehicle_leash, minimum=0.0)),
@@ -302,9 +350,16 @@ def _vehicle(f: Fields, base: VehicleEventsConfig) -> VehicleEventsConfig:
         ),
         velocity_limit=f.vector("velocity_limit", 6, base.velocity_limit, minimum=0.0),
         acceleration_limit=_or_inf(f.vector("acceleration_limit", 6, base.acceleration_limit, minimum=0.0)),
+        thrust_share=f.number("thrust_share", base.thrust_share, minimum=0.0, maximum=1.0),
         return_when_idle=f.boolean("return_when_idle", base.return_when_idle),
         idle_speed=f.number("idle_speed", base.idle_speed, minimum=0.0),
     )
+
+
+def _watchdog(f: Fields, base: WatchdogConfig) -> WatchdogConfig:
+    names = [fl.name for fl in fields(WatchdogConfig)]
+    f.reject_unknown(set(names))
+    return WatchdogConfig(**{n: f.number(n, getattr(base, n), minimum=0.0) for n in names})
 
 
 def _or_inf(a: np.ndarray) -> np.ndarray:

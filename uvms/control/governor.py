@@ -13,6 +13,10 @@ pose, the parts the UVMS cannot follow, and says which:
 - **psi**: beyond Psi_s, the rate at which the pilot's rotation relative to the measured vehicle
   drives |psi_be| further out is limited to ``max_ee_rate (1 - excess / psi_margin)``: the wrist
   never outruns the vehicle that yaws after it (Algorithm 2);
+- **singularity**: the pilot's twist relative to the vehicle along the direction the arm can
+  produce least of (the smallest singular vector of its Jacobian, e.g. along a stretched elbow)
+  is scaled by (sigma_min - sigma_0) / (sigma_1 - sigma_0) in [0, 1], ``singularity_band``: the
+  vehicle, following, takes the end effector out instead of the arm flipping through;
 - **tracking**: when the measured end effector lags the commanded pose by more than
   ``tracking_band[0]``, the commanded velocity (but the part that closes the gap) is scaled
   down, to zero at ``tracking_band[1]`` (position [m]; the angle [rad] likewise with
@@ -29,54 +33,75 @@ import math
 import numpy as np
 from numba import njit
 
+from uvms.control.kinematic import arm_singular, pose_error
+
 REASONS = (
     "",
     "reach: the end effector waits for the vehicle to follow",
     "psi: the end effector waits for the vehicle to turn",
+    "singularity: the arm is stretched, the vehicle carries the end effector",
     "tracking: the command waits for the UVMS to catch up",
 )
-REACH, PSI, TRACKING = 1, 2, 4
+REACH, PSI, SINGULARITY, TRACKING = 1, 2, 4, 8
 
 
 def reasons(flags: int) -> str:
     """The governor's flags in words, '; '-joined ('' when nothing was limited)."""
-    return "; ".join(REASONS[k + 1] for k in range(3) if flags & (1 << k))
+    return "; ".join(REASONS[k + 1] for k in range(4) if flags & (1 << k))
 
 
 @njit(cache=True)
 def govern(
     V: np.ndarray,
     R_0b: np.ndarray,
-    R_be: np.ndarray,
-    p_be: np.ndarray,
+    g_be: np.ndarray,
     center: np.ndarray,
     depth: float,
     nu: np.ndarray,
-    e_pos: np.ndarray,
-    e_rot: np.ndarray,
-    psi: float,
+    pq_cmd: np.ndarray,
+    g_0e: np.ndarray,
+    J: np.ndarray,
     limits: np.ndarray,
     out: np.ndarray,
 ) -> int:
-    """Limit the pilot's end-effector body twist V (6,) in place of ``out``; returns the flags.
+    """Limit the pilot's end-effector body twist V (6,) into ``out``; returns the flags.
 
     Args:
         V: the pilot's twist, end-effector body frame (tool), (6,) [m/s, rad/s].
-        R_0b: measured vehicle attitude; R_be, p_be: end-effector pose in F_b (the arm's reference).
+        R_0b: vehicle attitude (the reference's, at which the arm is resolved), (3, 3).
+        g_be: end-effector pose in F_b (the reference arm), (4, 4).
         center: O_s in F_b [m], (3,).
         depth: distance of the end effector outside W_s [m] (0 inside).
-        nu: measured vehicle body twist (6,).
-        e_pos: commanded minus measured end-effector position in F_0 [m], (3,).
-        e_rot: rotation vector from the measured to the commanded attitude in F_0 [rad], (3,).
-        psi: psi_be [rad] (eqs. 3.58-3.60).
+        nu: measured vehicle body twist, (6,).
+        pq_cmd: the commanded pose [p, Q] in F_0 before this period, (7,).
+        g_0e: the measured end-effector pose, (4, 4).
+        J: J_e0 at the reference (eq. 2.49), (6, 12).
         limits: [max_ee_speed, max_ee_rate, reach_margin, psi_s, psi_margin, band_lo, band_hi,
-            band_angle_lo, band_angle_hi].
+            band_angle_lo, band_angle_hi, sigma_0, sigma_1].
         out: the limited twist (6,).
     """
+    R_be = np.ascontiguousarray(g_be[0:3, 0:3])
+    p_be = np.ascontiguousarray(g_be[0:3, 3])
+    psi = np.arctan2(R_be[1, 2], R_be[0, 2])  # eq. 3.60
+    # the lag: commanded minus measured pose, in F_0
+    e = pose_error(pq_cmd, g_0e)
+    R_0e_meas = np.ascontiguousarray(g_0e[0:3, 0:3])
+    e_pos = R_0e_meas @ e[0:3]
+    e_rot = R_0e_meas @ e[3:6]
+    V_vehicle = np.ascontiguousarray(J[:, 0:6]) @ nu
     v_max, w_max, reach_margin, psi_s, psi_margin = limits[0], limits[1], limits[2], limits[3], limits[4]
     flags = 0
-    v_b = R_be @ V[0:3]
-    w_b = R_be @ V[3:6]
+    Vs = V.copy()
+    s0, s1 = limits[9], limits[10]
+    sigma, u_min = arm_singular(J) if s1 > s0 else (np.inf, np.zeros(6))
+    if sigma < s1:
+        c = u_min @ (V - V_vehicle)
+        k = max(0.0, min(1.0, (sigma - s0) / (s1 - s0)))
+        if c != 0.0:
+            Vs -= (1.0 - k) * c * u_min
+            flags |= 4
+    v_b = R_be @ Vs[0:3]
+    w_b = R_be @ Vs[3:6]
     v_veh, w_veh = nu[0:3], nu[3:6]
     # reach: velocity relative to the vehicle point under the end effector (v + w x p_be), away from O_s
     p_se = p_be - center
@@ -117,7 +142,7 @@ def govern(
         k = max(0.0, min(1.0, (hi - n_e) / (hi - lo)))
         closing = min(along, 0.0) * u
         v_0 = closing + k * (v_0 - closing)
-        flags |= 4
+        flags |= 8
     lo, hi = limits[7], limits[8]
     n_r = math.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
     if n_r > lo and hi > lo:

@@ -79,7 +79,19 @@ def _weights(q, q_min, q_max, g_prev, w_prev, decay, g, w):
 
 
 @njit(cache=True)
-def arm_dexterity(J: np.ndarray, sigma_arm: float) -> float:
+def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
+    """The smallest singular value of the arm's Jacobian J[:, 6:12] and its task direction.
+
+    Returns:
+        (sigma_min, u_min (6,)): the end-effector body twist (tool frame) the arm can produce
+        least of; u_min is a unit vector in the twist coordinates [v, w].
+    """
+    Ja = np.ascontiguousarray(J[:, 6:12])
+    lam, U = np.linalg.eigh(Ja @ Ja.T)
+    return np.sqrt(max(lam[0], 0.0)), U[:, 0].copy()
+
+
+def arm_dexterity(sigma_min: float, sigma_arm: float) -> float:
     """Factor in (0, 1] for the vehicle weights: (sigma_min(J_arm) / sigma_arm)^2, capped at 1.
 
     Eq. 3.42 keeps the vehicle weights k_i constant, so when the arm nears a singularity (an
@@ -90,9 +102,7 @@ def arm_dexterity(J: np.ndarray, sigma_arm: float) -> float:
     """
     if sigma_arm <= 0.0:
         return 1.0
-    Ja = np.ascontiguousarray(J[:, 6:12])
-    s = np.sqrt(max(np.linalg.eigvalsh(Ja.T @ Ja)[0], 0.0))
-    return max(min(1.0, (s / sigma_arm) ** 2), 1e-4)
+    return max(min(1.0, (sigma_min / sigma_arm) ** 2), 1e-4)
 
 
 @njit(cache=True)
@@ -144,7 +154,7 @@ def rate_bounds(
 @njit(cache=True)
 def resolve(
     J: np.ndarray, J_pinv: np.ndarray, V: np.ndarray, nu_d: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, int]:
     """zeta_d' of eq. 3.48, with the task scaled down if it would leave the velocity bounds [lo, hi].
 
     The weighted inverse hands the vehicle large velocities when a joint nears its limit (the
@@ -157,13 +167,15 @@ def resolve(
     only not make it worse.
 
     Returns:
-        (zeta_d' (12,), the scale s applied to V; 1 when nothing was limited).
+        (zeta_d' (12,), the scale s applied to V (1 when nothing was limited), the index of the
+        entry that set s, or -1).
     """
     task = J_pinv @ V
     # (I - J^+ J) J_v^T nu_d, with J J_v^T = J[:, :6]
     null = -(J_pinv @ (np.ascontiguousarray(J[:, 0:6]) @ nu_d))
     null[0:6] += nu_d
     s = 1.0
+    binding = -1
     for k in range(12):
         tv, nv = task[k], null[k]
         if tv == 0.0:
@@ -171,11 +183,14 @@ def resolve(
         top = max(hi[k], nv)
         bottom = min(lo[k], nv)
         x = nv + tv
+        sk = 1.0
         if x > top:
-            s = min(s, (top - nv) / tv)
+            sk = (top - nv) / tv
         elif x < bottom:
-            s = min(s, (bottom - nv) / tv)
-    return s * task + null, s
+            sk = (bottom - nv) / tv
+        if sk < s:
+            s, binding = sk, k
+    return s * task + null, s, binding
 
 
 @njit(cache=True)
@@ -313,8 +328,7 @@ def leash(xi_d: np.ndarray, xi: np.ndarray, r_pos: float, r_ang: float) -> bool:
     a vehicle that cannot follow, and the SMC then asks for ever more force on every axis. The
     reference position is pulled back onto the sphere of radius r_pos about the measured one and
     the attitude onto the cone of angle r_ang (along the shortest rotation), so the error the SMC
-    sees stays bounded. The arm does not see it: with ``compensate_vehicle`` it is resolved at
-    the measured vehicle pose.
+    sees stays bounded.
 
     Returns:
         Whether the reference was pulled back.

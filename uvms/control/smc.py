@@ -225,7 +225,7 @@ def control(
 
 @njit(cache=True)
 def _integrate_error(z, z_dot, tau_raw, limit, Ki, bound, dt):
-    """z += z_dot dt with conditional integration and clamping (anti-windup), in place.
+    """Integrate z += z_dot dt with conditional integration and clamping (anti-windup), in place.
 
     Growing z_r raises zeta_s,r and so tau_r (through -K_d s and M^ zeta_s_dot); where tau_r is
     already past the limit in that direction, z_r is frozen.

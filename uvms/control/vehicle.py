@@ -104,6 +104,33 @@ class EventState:
         return ANGULAR[self.angular_case][1]
 
 
+@njit(cache=True)
+def limit_thrust(nu_prev: np.ndarray, nu_d: np.ndarray, M_v: np.ndarray, F_max: float, dt: float) -> bool:
+    """Scale the change of nu_d over the period so that M_v dnu/dt stays within +-F_max, in place.
+
+    The per-axis acceleration limit cannot see the vehicle's inertial coupling: yawing about an
+    end effector two metres ahead needs a sway acceleration at the centre of gravity three times
+    the yaw acceleration, and the two together ask for more than the thrusters have. M_v is the
+    vehicle's block of M = M_RB + M_A at F_b (eq. 2.127): the wrench that accelerates the
+    vehicle reference as asked. ``F_max`` = inf: no limit (the thesis).
+
+    Returns:
+        Whether the change was scaled.
+    """
+    if not F_max < np.inf:
+        return False
+    d = nu_d - nu_prev
+    F = M_v @ d
+    worst = 0.0
+    for k in range(6):
+        worst = max(worst, abs(F[k]) / dt)
+    if worst <= F_max:
+        return False
+    for k in range(6):
+        nu_d[k] = nu_prev[k] + d[k] * (F_max / worst)
+    return True
+
+
 def psi_be(R_be: np.ndarray) -> float:
     """The angle psi_be of eqs. 3.58-3.60: the tool axis z_e projected on the x-y plane of F_b [rad]."""
     return math.atan2(R_be[1, 2], R_be[0, 2])
