@@ -345,11 +345,14 @@ class Simulation:
                 break
             w_locked = w.copy()
             w_locked[k] = LOCKED_WEIGHT
+            # what is left of the locked joint's motion (~1/LOCKED_WEIGHT) is the reference clamp's
+            lo_l, hi_l = lo.copy(), hi.copy()
+            lo_l[k], hi_l[k] = -np.inf, np.inf
             J_pinv_l, _ = kinematic.weighted_pinv(J, w_locked, kc.damping_threshold, kc.damping_max)
-            zeta_l, scale_l, k_l = kinematic.resolve(J, J_pinv_l, V_ref, events.nu_d, lo, hi)
+            zeta_l, scale_l, k_l = kinematic.resolve(J, J_pinv_l, V_ref, events.nu_d, lo_l, hi_l)
             if scale_l <= task_scale:
                 break
-            zeta_cmd, task_scale, k, w = zeta_l, scale_l, k_l, w_locked
+            zeta_cmd, task_scale, k, w, lo, hi = zeta_l, scale_l, k_l, w_locked, lo_l, hi_l
         if kc.filter_zeta_d:
             T = kc.zeta_filter_time_constants
             zeta_d_dot = (zeta_cmd - st.zeta_d) / T

@@ -5,10 +5,17 @@ Three kinds:
 ``kind = "waypoints"`` (thesis section 4.1): ``position_csv`` (columns x_m,y_m,z_m) and optionally
 ``orientation_csv`` (roll_deg,pitch_deg,yaw_deg; without it the orientation is held), paths
 relative to the scenario file; ``max_speed`` [m/s] and ``max_rate_deg`` [deg/s] cap the rates.
-The pilot's twist is V_e,d = J_a,e^-1 P_d_dot (eq. 4.1), sampled mid-period.
+The pilot's twist is V_e,d = J_a,e^-1 P_d_dot (eq. 4.1), sampled mid-period, plus ``pose_gain``
+[1/s] times the commanded pose's error against the trajectory (0, the thesis: none).
 
 ``kind = "twist_segments"``: ``segments = [{duration = 5.0, twist = [vx, vy, vz, wx, wy, wz],
 frame = "vehicle"}, ...]`` held one after the other (then zero), as a pilot would fly.
+
+``kind = "random_twists"``: a seeded pilot: ``seed`` (int), ``duration`` [s] of flying (then zero),
+``segment_seconds = [min, max]``; each segment holds a twist in a random frame whose linear and
+angular parts (each on or off at random) point anywhere with up to ``overdrive`` (1.3) times
+the pilot's limits (``max_ee_speed``, ``max_ee_rate``: a stick at 100 % and past it). The same seed
+gives the same flight.
 
 ``kind = "configuration"`` (thesis section 4.2, the SMC alone): knots ``times`` [s] with
 ``vehicle_position`` [m, F_0], ``vehicle_rpy_deg`` and ``joints`` [rad], joined by cubic splines with
@@ -45,9 +52,15 @@ MAX_SEGMENTS = 1000
 
 @dataclass(frozen=True)
 class WaypointsInput:
-    """Pilot twists from waypoints; ``trajectory`` also gives the desired pose for the metrics."""
+    """Pilot twists from waypoints; ``trajectory`` also gives the desired pose for the metrics.
+
+    ``pose_gain`` [1/s]: the autopilot adds ``pose_gain`` times the pose error of the commanded
+    pose against the trajectory (``uvms.control.kinematic.pose_error``) to the feed-forward twist,
+    so a command the governor slowed catches up; 0 (the thesis) flies the feed-forward alone.
+    """
 
     trajectory: WaypointTrajectory
+    pose_gain: float = 0.0
 
     def twists(self, t: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Tool-frame twists (N, 6) for periods starting at t (N,), and their frames."""
@@ -110,9 +123,20 @@ class ConfigurationInput:
 
 def parse(f: Fields, base_dir: Path, scenario: Scenario) -> Any:
     """Validate the [input] table of a scenario and build its input object."""
-    kind = f.string("kind", choices=("waypoints", "twist_segments", "configuration"))
+    kind = f.string("kind", choices=("waypoints", "twist_segments", "random_twists", "configuration"))
+    if kind == "random_twists":
+        f.reject_unknown({"kind", "seed", "duration", "segment_seconds", "overdrive"})
+        seed = f.table.get("seed")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise f.fail("seed", f"expected an integer >= 0, got {seed!r}")
+        kc = scenario.config.kinematic
+        return random_twists(
+            seed, f.number("duration", minimum=0.0, strict_min=True),
+            tuple(f.vector("segment_seconds", 2, [0.5, 6.0], minimum=0.05)),  # type: ignore[arg-type]
+            kc.max_ee_speed * f.number("overdrive", 1.3, minimum=0.0), kc.max_ee_rate * f.number("overdrive", 1.3),
+        )  # fmt: skip
     if kind == "waypoints":
-        f.reject_unknown({"kind", "position_csv", "orientation_csv", "max_speed", "max_rate_deg"})
+        f.reject_unknown({"kind", "position_csv", "orientation_csv", "max_speed", "max_rate_deg", "pose_gain"})
         P = read_waypoints(_path(f, "position_csv", base_dir), POSITION_COLUMNS)
         if f.has("orientation_csv"):
             Theta = read_waypoints(_path(f, "orientation_csv", base_dir), ORIENTATION_COLUMNS)
@@ -126,7 +150,7 @@ def parse(f: Fields, base_dir: Path, scenario: Scenario) -> Any:
             max_speed=f.number("max_speed", 3.0, minimum=0.0, strict_min=True),
             max_rate_deg=f.number("max_rate_deg", 10.0, minimum=0.0, strict_min=True),
         )
-        return WaypointsInput(trajectory)
+        return WaypointsInput(trajectory, f.number("pose_gain", 0.0, minimum=0.0))
     if kind == "twist_segments":
         f.reject_unknown({"kind", "segments"})
         raw = f.table.get("segments")
@@ -171,6 +195,26 @@ def parse(f: Fields, base_dir: Path, scenario: Scenario) -> Any:
         CubicSpline(times, knots["joints"], bc_type="clamped"),
         float(times[-1]),
     )
+
+
+def random_twists(
+    seed: int, duration: float, segment_seconds: tuple[float, float], speed: float, rate: float
+) -> TwistSegmentsInput:
+    """The segments of a seeded random pilot (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = sorted(segment_seconds)
+    segments: list[tuple[float, np.ndarray, str]] = []
+    t = 0.0
+    while t < duration and len(segments) < MAX_SEGMENTS:
+        d = min(float(rng.uniform(lo, hi)), duration - t)
+        twist = np.zeros(6)
+        for part, limit in ((slice(0, 3), speed), (slice(3, 6), rate)):
+            u = rng.normal(size=3)
+            if rng.random() < 0.7:
+                twist[part] = u / np.linalg.norm(u) * limit * rng.random()
+        segments.append((d, twist, str(rng.choice(FRAMES))))
+        t += d
+    return TwistSegmentsInput(tuple(segments))
 
 
 def _path(f: Fields, key: str, base_dir: Path) -> Path:

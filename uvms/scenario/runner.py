@@ -20,11 +20,14 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from uvms.control.kinematic import pose_error
 from uvms.dynamics import chain
 from uvms.errors import SimulationDiverged
+from uvms.quaternion import quaternion_of
 from uvms.scenario.inputs import ConfigurationInput, WaypointsInput
 from uvms.scenario.spec import Scenario, load_scenario
 from uvms.simulation import Simulation
+from uvms.workspace import Workspace
 
 MODES = {"still": 0, "following": 1, "returning": 2}
 
@@ -54,6 +57,8 @@ SERIES = {
     "command_clipped": 1,
     "task_scale": 1,
     "joint_stop": 6,
+    "command_limited": 1,
+    "holding": 1,
 }
 
 
@@ -119,9 +124,20 @@ def run_scenario(
     done = 0
     wall0 = time.perf_counter()
     report_every = max(1, n // 100)
+    gain = inp.pose_gain if isinstance(inp, WaypointsInput) else 0.0
+    pq_d = np.empty(7)
     for k in range(n):
         try:
-            tel = sim.track(xi_d[k], zeta_d[k], zeta_d_dot[k]) if twists is None else sim.step(twists[k], frames[k])
+            if twists is None:
+                tel = sim.track(xi_d[k], zeta_d[k], zeta_d_dot[k])
+            elif gain > 0.0 and desired is not None:
+                # the autopilot: feed-forward plus the commanded pose's error against the trajectory
+                g_d = desired[k]
+                pq_d[0:3] = g_d[0:3, 3]
+                quaternion_of(np.ascontiguousarray(g_d[0:3, 0:3]), pq_d[3:7])
+                tel = sim.step(twists[k] + gain * pose_error(pq_d, sim.telemetry.ee_pose_desired), frames[k])
+            else:
+                tel = sim.step(twists[k], frames[k])
         except SimulationDiverged as exc:
             diverged, reason = True, f"t = {k * dt:.3f} s: {exc}"
             break
@@ -135,7 +151,7 @@ def run_scenario(
     _flush(rec, R, done - len(buffer), buffer)
     _orientations(rec, R[0, :done], R[1, :done])
     arrays = {name: a[:done] for name, a in rec.items()}
-    result = RunResult(sc.name, metrics(sc, arrays, diverged, reason, wall), arrays)
+    result = RunResult(sc.name, metrics(sc, arrays, diverged, reason, wall, sim.workspace), arrays)
     if progress is not None:
         progress(1.0)
     if out_dir is not None:
@@ -181,6 +197,8 @@ def _flush(rec: dict[str, np.ndarray], R: np.ndarray, start: int, buffer: list[t
     rec["ee_position"][start:stop] = g[:, 0:3, 3]
     rec["ee_position_desired"][start:stop] = g_d[:, 0:3, 3]
     rec["ee_position_error"][start:stop] = np.linalg.norm(g[:, 0:3, 3] - g_d[:, 0:3, 3], axis=1)
+    rec["command_limited"][start:stop] = [bool(t.command_limit) for t in tels]
+    rec["holding"][start:stop] = [bool(t.hold_reason) for t in tels]
     rec["linear_mode"][start:stop] = [MODES[t.linear_mode] for t in tels]
     rec["angular_mode"][start:stop] = [MODES[t.angular_mode] for t in tels]
     R[0, start:stop] = g[:, 0:3, 0:3]
@@ -188,7 +206,9 @@ def _flush(rec: dict[str, np.ndarray], R: np.ndarray, start: int, buffer: list[t
     buffer.clear()
 
 
-def metrics(sc: Scenario, a: dict[str, np.ndarray], diverged: bool, reason: str, wall: float) -> dict[str, Any]:
+def metrics(
+    sc: Scenario, a: dict[str, np.ndarray], diverged: bool, reason: str, wall: float, ws: Workspace
+) -> dict[str, Any]:
     """The figures of a run (NaN-free: empty runs give zeros).
 
     Keys: ee_position_error_max_m / _rms_m and ee_orientation_error_max_deg (against the input's
@@ -197,7 +217,11 @@ def metrics(sc: Scenario, a: dict[str, np.ndarray], diverged: bool, reason: str,
     tau_saturated_fraction (share of periods with any axis at the limit), joint_limit_violations
     (periods with a measured joint outside its limits), joint_stop_periods, vehicle_moving_fraction
     (periods with |nu_d| > 1 mm/s or 1 mrad/s), outside_ws_fraction, vehicle_position_error_max_m
-    (configuration runs), diverged, reason, sim_time_s, wall_time_s, realtime_factor.
+    (configuration runs), diverged, reason, sim_time_s, wall_time_s, realtime_factor; for the pilot's
+    courses: ee_standing_error_m (the error at the end), time_back_in_ws_s (from the last non-zero
+    command until the measured end effector is inside W_s for good; None if it never is, 0 without
+    a command), command_limited_fraction (periods the governor limited the command), holds (times
+    the loop went into an e-stop or watchdog hold).
     """
     n = len(a["t"])
     model = sc.model
@@ -232,7 +256,28 @@ def metrics(sc: Scenario, a: dict[str, np.ndarray], diverged: bool, reason: str,
     }
     if isinstance(sc.input, ConfigurationInput) and n:
         out["vehicle_position_error_max_m"] = mx(np.linalg.norm(a["xi"][:, 0:3] - a["xi_d"][:, 0:3], axis=1))
+    if n and not isinstance(sc.input, ConfigurationInput):
+        out["ee_standing_error_m"] = float(a["ee_position_error"][-1])
+        out["time_back_in_ws_s"] = _time_back_in_ws(a, ws)
+        out["command_limited_fraction"] = float(np.mean(a["command_limited"] > 0))
+        out["holds"] = int(np.sum(np.diff(np.concatenate([[0.0], a["holding"]])) > 0))
     return out
+
+
+def _time_back_in_ws(a: dict[str, np.ndarray], ws: Workspace) -> float | None:
+    """Seconds from the last non-zero command to the measured end effector inside W_s for good."""
+    moving = np.flatnonzero(np.any(a["command"] != 0.0, axis=1))
+    start = int(moving[-1]) + 1 if moving.size else 0
+    if not moving.size:
+        return 0.0
+    # the measured end effector in F_b: R_0b^T (p_0e - p_0b)
+    R_0b = Rotation.from_quat(a["xi"][start:, 3:7], scalar_first=True).as_matrix()
+    p_be = np.einsum("nji,nj->ni", R_0b, a["ee_position"][start:] - a["xi"][start:, 0:3])
+    outside = np.flatnonzero(~ws.contains_many(p_be)) if len(p_be) else np.array([], dtype=int)
+    if outside.size and outside[-1] == len(p_be) - 1:
+        return None
+    back = 0 if not outside.size else int(outside[-1]) + 1
+    return float(a["t"][start + back] - a["t"][start - 1]) if start > 0 else float(a["t"][back])
 
 
 def _columns() -> list[str]:
