@@ -393,7 +393,7 @@ class Simulation:
         """One period of the e-stop / watchdog hold: brake the plant to rest, then hold it there.
 
         At the first period of a hold the reference is set to the measured state (xi_d = xi,
-        zeta_d = zeta), whatever it was: a controlled stop starts from what the plant does, not from
+        the vehicle's zeta_d = its measured twist, the joints' zero), whatever it was: a controlled stop starts from what the plant does, not from
         a reference it may have left. zeta_d then decays to zero with the time constant
         ``BRAKE_TIME``, no faster than the reference's acceleration bounds, and the SMC tracks that
         stop; the vehicle reference is kept within ``BRAKE_LEASH`` of the vehicle, so a stop the
@@ -405,7 +405,9 @@ class Simulation:
         dt = cfg.dt
         if not st.holding:
             # the stop starts from what the plant does now, whatever the reference was
-            st = LoopState(**{**st.__dict__, "xi_d": st.xi.copy(), "zeta_d": st.zeta.copy(), "holding": True})
+            # (the light joints are asked to stop at once, the heavy vehicle along a stop it can make)
+            zeta_d0 = np.concatenate([st.zeta[0:6], np.zeros(6)])
+            st = LoopState(**{**st.__dict__, "xi_d": st.xi.copy(), "zeta_d": zeta_d0, "holding": True})
         # exponential decay, no faster than the reference's acceleration bound (what the plant can do)
         step = np.clip(st.zeta_d * (1.0 - math.exp(-dt / BRAKE_TIME)), -self._zeta_step, self._zeta_step)
         zeta_d = st.zeta_d - step

@@ -1,0 +1,286 @@
+"""The pilot-grade closed loop (issue 10): flown as a pilot would, across the whole command envelope.
+
+Default settings (those of the server and the console), the thesis' wrong estimates (0.9 M,
+1.2 C, 1.3 D, 0.75 N, Xi^ = 0) in the 0.4/0.1 m/s current, |tau_i| <= 4000.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import uvms
+from uvms.control import governor, kinematic, smc, vehicle, watchdog
+from uvms.control.config import THESIS, ControlConfig
+from uvms.dynamics import total
+from uvms.simulation import FRAMES, hard_stop_impulse
+
+MAX_ERROR = 0.10  # m, commanded vs measured, at every instant
+BACK_IN = 20.0  # s after the release
+
+
+@pytest.fixture(scope="module")
+def model():
+    return uvms.load_model()
+
+
+@pytest.fixture(scope="module")
+def pilot(model) -> ControlConfig:
+    cfg = ControlConfig.from_table(model.raw)
+    assert cfg.smc.tau_limit == 4000.0 and cfg.smc.estimate_scale == {
+        "M": 0.9,
+        "C": 1.2,
+        "D": 1.3,
+        "N": 0.75,
+        "Xi": 0.0,
+    }
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def thesis(model) -> ControlConfig:
+    return ControlConfig.from_table({"control": {"preset": "thesis"}}, ControlConfig.from_table(model.raw))
+
+
+def error(tel) -> float:
+    return float(np.linalg.norm(tel.ee_pose_desired[0:3, 3] - tel.ee_pose[0:3, 3]))
+
+
+def measured_inside_ws(sim, tel) -> bool:
+    g_0b = np.eye(4)
+    g_0b[0:3, 0:3] = uvms.quaternion.rotation_matrix(tel.xi[3:7])
+    g_0b[0:3, 3] = tel.xi[0:3]
+    p_be = np.linalg.solve(g_0b, tel.ee_pose[:, 3])[0:3]
+    return sim.workspace.contains(p_be)
+
+
+def fly(sim, segments, release=BACK_IN):
+    """Fly (twist, frame, seconds) segments then release; check the envelope's bounds at every period."""
+    dt = sim.config.dt
+    m = sim.model
+    worst = 0.0
+    for twist, frame, seconds in segments:
+        for _ in range(round(seconds / dt)):
+            tel = sim.step(twist, frame)
+            worst = max(worst, error(tel))
+            assert np.all(np.isfinite(tel.xi)) and np.all(np.isfinite(tel.zeta))
+            assert np.all(tel.xi[7:13] >= m.q_min - 1e-9) and np.all(tel.xi[7:13] <= m.q_max + 1e-9)
+            assert tel.hold_reason == "", tel.hold_reason
+            assert worst <= MAX_ERROR, f"t = {tel.t:.2f} s: {worst:.3f} m"
+    back = None
+    for k in range(round(release / dt)):
+        tel = sim.step()
+        worst = max(worst, error(tel))
+        assert worst <= MAX_ERROR, f"t = {tel.t:.2f} s after release: {worst:.3f} m"
+        inside = measured_inside_ws(sim, tel)
+        if back is None and inside:
+            back = (k + 1) * dt
+        elif not inside:
+            back = None
+    return worst, back, tel
+
+
+twists = st.tuples(
+    st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=3, max_size=3),
+    st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=3, max_size=3),
+    st.floats(0.0, 1.3),  # stick deflection, past 100 %: the loop clips
+    st.floats(0.0, 1.3),
+    st.sampled_from(FRAMES),
+    st.floats(0.3, 5.0),
+)
+
+
+def as_segment(cfg, v, w, gain_v, gain_w, frame, seconds):
+    kc = cfg.kinematic
+    v, w = np.array(v), np.array(w)
+    v = v / max(np.linalg.norm(v), 1e-9) * gain_v * kc.max_ee_speed
+    w = w / max(np.linalg.norm(w), 1e-9) * gain_w * kc.max_ee_rate
+    return np.concatenate([v, w]).tolist(), frame, seconds
+
+
+@settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(twists, min_size=1, max_size=4))
+def test_any_pilot_sequence_stays_within_10_cm_and_is_brought_back(model, pilot, segments):
+    sim = uvms.Simulation(model, pilot)
+    _, back, tel = fly(sim, [as_segment(pilot, *s) for s in segments])
+    assert back is not None, "the end effector is not back inside W_s 20 s after the release"
+    assert measured_inside_ws(sim, tel)
+
+
+@pytest.mark.parametrize(
+    "segments",
+    [
+        [([0, 0, 0, 0, 0, 0.3], "world", 6.0)],
+        [([0, 0, 0, 0, 0, -0.5], "vehicle", 6.0)],  # the yaw stick at 100 %
+        [([0.5, 0, 0, 0, 0, 0], "vehicle", 8.0), ([0] * 6, "world", 3.0), ([0, 0, 0, 0, 0, 0.5], "vehicle", 6.0)],
+        [([s * 0.5 if i == k else 0.0 for i in range(6)], "world", 4.0) for k in range(3) for s in (1, -1)],
+        [([-0.5, 0, 0, 0, 0, 0], "vehicle", 15.0)],  # backing into the vehicle, the arm folds
+        [([0, 0, 0.5, 0, 0, 0], "tool", 6.0), ([0, 0, -0.5, 0, 0, 0], "world", 4.0)],  # past the arm's reach
+    ],
+    ids=["yaw-0.3", "yaw-0.5", "forward-release-yaw", "box", "back-15s", "reach"],
+)
+def test_the_issues_manoeuvres(model, pilot, segments):
+    sim = uvms.Simulation(model, pilot)
+    _, back, _ = fly(sim, segments)
+    assert back is not None
+
+
+def test_standing_error_settles_below_1_cm_within_10_s(model, pilot, thesis):
+    sim = uvms.Simulation(model, pilot)
+    errors = [error(sim.step()) for _ in range(round(12.0 / pilot.dt))]
+    assert max(errors[round(10.0 / pilot.dt) :]) < 0.01
+    # the thesis' law, kept as the preset, leaves the current's offset (5.5 cm in section 4.2)
+    sim = uvms.Simulation(model, thesis)
+    errors = [error(sim.step()) for _ in range(round(12.0 / pilot.dt))]
+    assert min(errors[round(10.0 / pilot.dt) :]) > 0.04
+
+
+def test_algorithm_1_returns_an_idle_end_effector_outside_ws(model, pilot):
+    ws = uvms.workspace.shipped_workspace()
+    cfg = pilot.vehicle
+    g_be = np.eye(4)
+    g_be[0:3, 3] = ws.center + np.array([0.9, 0.0, 0.0])  # well outside W_s
+    assert not ws.contains(g_be[0:3, 3])
+    idle = np.zeros(6)
+    fix = vehicle.command(vehicle.EventState(), cfg, ws, g_be, idle, np.zeros(3), 0.008)
+    as_printed = replace(cfg, return_when_idle=False)
+    printed = vehicle.command(vehicle.EventState(), as_printed, ws, g_be, idle, np.zeros(3), 0.008)
+    assert (fix.linear_mode, printed.linear_mode) == ("returning", "following")
+    away = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0])  # tool z points forward at rest: away from O_s
+    R_be = model.ee_pose_in_vehicle(model.xi0)[0:3, 0:3]
+    g_be[0:3, 0:3] = R_be
+    moving = vehicle.command(vehicle.EventState(), cfg, ws, g_be, away, np.zeros(3), 0.008)
+    assert moving.linear_mode == "following"
+
+
+def test_infeasible_commands_are_scaled_down_said_and_integrated_honestly(model, pilot):
+    sim = uvms.Simulation(model, pilot)
+    limited = False
+    for _ in range(round(6.0 / pilot.dt)):
+        before = sim.telemetry.ee_pose_desired
+        tel = sim.step([0, 0, 0, 0, 0, 0.5], "vehicle")
+        # the commanded pose moves with the twist that was resolved, not with the one asked for
+        pq = np.concatenate([before[0:3, 3], uvms.quaternion.from_rotation(before[0:3, 0:3])])
+        out = np.empty(7)
+        kinematic.se3_step(pq, tel.command, pilot.dt, out)
+        assert np.allclose(out[0:3], tel.ee_pose_desired[0:3, 3], atol=1e-9)
+        limited |= bool(tel.command_limit)
+    assert limited and "psi" in governor.reasons(governor.PSI)
+
+
+def test_estop_stops_a_thrashing_uvms_within_5_s(model, pilot):
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        sim = uvms.Simulation(model, pilot)
+        for _ in range(round(3.0 / pilot.dt)):
+            sim.step([0.5, 0.0, 0.0, 0.0, 0.0, 0.5], "vehicle")
+        state = sim.state()
+        state.zeta = np.concatenate([rng.uniform(-1.5, 1.5, 3), rng.uniform(-0.3, 0.3, 3), rng.uniform(-8, 8, 6)])
+        sim.restore(state)
+        sim.estop = True
+        for _ in range(round(5.0 / pilot.dt)):
+            tel = sim.step([0.5, 0.0, 0.0, 0.0, 0.0, 0.5], "world")  # ignored
+        assert np.abs(tel.zeta[6:12]).max() < 0.05
+        assert np.linalg.norm(tel.zeta[0:3]) < 0.05
+        assert tel.hold_reason == "e-stop" and error(tel) < 1e-9
+        sim.estop = False
+        tel = sim.step()
+        assert tel.hold_reason == ""
+
+
+def test_watchdog_holds_on_non_physical_rates_and_a_new_command_resumes(model, pilot):
+    sim = uvms.Simulation(model, pilot)
+    sim.step()
+    state = sim.state()
+    state.zeta[0] = 5.0  # surge: finite, and no pilot command can produce it
+    sim.restore(state)
+    tel = sim.step([0.1, 0, 0, 0, 0, 0], "world")
+    assert tel.hold_reason.startswith("watchdog: vehicle speed")
+    for _ in range(round(20.0 / pilot.dt)):  # 5 m/s of a 10 t vehicle on 4000 N takes a while
+        tel = sim.step()
+    assert tel.hold_reason.startswith("watchdog")  # held, and it says why
+    assert np.linalg.norm(tel.zeta[0:3]) < 0.02
+    tel = sim.step([0.05, 0, 0, 0, 0, 0], "world")
+    assert tel.hold_reason == ""
+    # a current no thruster can hold against: the tracking error trips it, reset clears it
+    sim = uvms.Simulation(model, pilot)
+    sim.current = [3.0, 0.0, 0.0]
+    reasons = {sim.step().hold_reason for _ in range(round(20.0 / pilot.dt))}
+    assert any(r.startswith("watchdog: end-effector tracking error") for r in reasons)
+    assert sim.reset().hold_reason == ""
+
+
+def test_watchdog_check_names_the_first_bound_past():
+    limits = watchdog.bounds(ControlConfig().watchdog)
+    g = np.eye(4)
+    xi = np.zeros(13)
+    zeta = np.zeros(12)
+    assert watchdog.check(limits, np.zeros(3), g, xi, xi, zeta) == ""
+    assert watchdog.check(limits, np.array([0.3, 0, 0]), g, xi, xi, zeta).startswith("watchdog: end-effector")
+    zeta[0] = np.nan
+    assert "vehicle speed nan" in watchdog.check(limits, np.zeros(3), g, xi, xi, zeta)
+    assert np.all(np.isinf(watchdog.bounds(replace(ControlConfig().watchdog, max_ee_error=0.0))[0:1]))
+
+
+def test_hard_stop_keeps_the_momentum_of_everything_else(model):
+    rng = np.random.default_rng(3)
+    xi = model.xi0.copy()
+    M = total.mass_matrix(model, model.create_data(), xi)
+    zeta = rng.normal(size=12)
+    stopped = zeta.copy()
+    stopped[[8, 11]] = 0.0  # joints 3 and 6 hit their stops
+    after = hard_stop_impulse(M, zeta, stopped)
+    assert np.allclose(after[[8, 11]], 0.0)
+    p_before, p_after = M @ zeta, M @ after
+    others = [i for i in range(12) if i not in (8, 11)]
+    assert np.allclose(p_after[others], p_before[others], atol=1e-9)  # the impulse acts on the stopped joints only
+    assert after @ M @ after < zeta @ M @ zeta  # inelastic: energy is lost, never gained
+
+
+def test_integral_action_does_not_wind_up_into_saturation():
+    z = np.zeros(12)
+    Ki = np.full(12, 2.0)
+    bound = np.full(12, 0.3)
+    tau_raw = np.zeros(12)
+    tau_raw[0], tau_raw[1] = 5000.0, -5000.0
+    z_dot = np.ones(12)
+    for _ in range(1000):
+        smc._integrate_error(z, z_dot, tau_raw, 4000.0, Ki, bound, 0.008)
+    assert z[0] == 0.0  # saturated upwards: no further integration upwards
+    assert np.allclose(Ki[2:] * z[2:], 0.3)  # clamped
+    assert z[1] > 0.0  # saturated downwards, integrating upwards is allowed
+
+
+def test_leash_bounds_the_vehicle_reference(model):
+    xi = model.xi0.copy()
+    xi_d = xi.copy()
+    xi_d[0:3] += [0.5, 0.0, 0.0]
+    yaw = 0.3
+    xi_d[3:7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+    assert kinematic.leash(xi_d, xi, 0.1, 0.05)
+    assert np.isclose(np.linalg.norm(xi_d[0:3] - xi[0:3]), 0.1)
+    assert np.isclose(2 * np.arccos(abs(xi_d[3])), 0.05)
+    assert not kinematic.leash(xi_d, xi, 0.1 + 1e-9, 0.05 + 1e-9)
+
+
+def test_vehicle_reference_asks_for_no_more_thrust_than_its_share(model, pilot):
+    sim = uvms.Simulation(model, pilot)
+    M_v = total.mass_matrix(model, model.create_data(), model.xi0)[0:6, 0:6]
+    nu_prev = np.zeros(6)
+    nu_d = np.array([0.5, 0.3, 0.0, 0.0, 0.0, 0.3])
+    assert vehicle.limit_thrust(nu_prev, nu_d, np.ascontiguousarray(M_v), 1600.0, 0.008)
+    assert np.abs(M_v @ nu_d / 0.008).max() <= 1600.0 * (1 + 1e-9)
+    assert sim._F_accel == pytest.approx(pilot.vehicle.thrust_share * 4000.0)
+
+
+def test_the_thesis_preset_switches_every_addition_off(thesis):
+    assert not thesis.smc.Ki.any() and not thesis.vehicle.return_when_idle
+    kc = thesis.kinematic
+    assert kc.reach_margin == 0 and kc.psi_margin_deg == 0 and not kc.tracking_band.any()
+    assert np.isinf(kc.vehicle_leash).all() and np.isinf(thesis.vehicle.acceleration_limit).all()
+    assert set(THESIS) == {"smc", "kinematic", "vehicle_events", "watchdog"}
+    assert np.isinf(watchdog.bounds(thesis.watchdog)).all()
