@@ -64,6 +64,7 @@ class CommandChannel:
         self._actions: queue.SimpleQueue[tuple[Action, Future[Any]]] = queue.SimpleQueue()
         self._estops: list[Future[Any]] = []  # e-stop requests the loop has not applied yet
         self.wake = threading.Event()  # set on every new action so a sleeping loop runs it at once
+        self.taken_arrival: float | None = None  # arrival of the command the last take() returned
 
     # -- pilot twist ------------------------------------------------------------------------------
     def put(
@@ -97,6 +98,7 @@ class CommandChannel:
         """
         with self._lock:
             command = self._command
+        self.taken_arrival = None if command is None else command.arrival
         if command is None:
             return ZERO_TWIST, "tool", None
         if now - command.arrival > self.deadman or sim_time - command.arrival_sim > self.deadman:

@@ -22,6 +22,7 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +62,7 @@ class Snapshot:
         current: ocean current v_c in F_0 [m/s], (3,), read-only.
         estop: the e-stop is engaged.
         command_seq: ``seq`` of the pilot command the last step used.
+        command_arrival: ``time.perf_counter()`` when that command was received (None: no command).
         speed: sim seconds per wall second (None: as fast as possible).
         workspace: the W_s in use (for signed distances; read-only).
         published: ``time.perf_counter()`` when it was published.
@@ -74,6 +76,7 @@ class Snapshot:
     current: np.ndarray
     estop: bool
     command_seq: int | None
+    command_arrival: float | None
     speed: float | None
     workspace: Workspace
     published: float
@@ -184,6 +187,8 @@ class RealTimeLoop:
         self._reason = ""
         self._current = _frozen(sim.current)
         self._seq: int | None = None
+        self._arrival: float | None = None
+        self._listeners: list[Callable[[], None]] = []
         self._stats = TickStats()
         self._pacer = Pacer(self._period(), MAX_LAG)
         self._stop = threading.Event()
@@ -213,6 +218,10 @@ class RealTimeLoop:
     def alive(self) -> bool:
         """The thread is running."""
         return self._thread.is_alive()
+
+    def on_publish(self, callback: Callable[[], None]) -> None:
+        """Call ``callback()`` (in the loop thread, so it must be quick) after every new snapshot."""
+        self._listeners.append(callback)
 
     # -- what others read -------------------------------------------------------------------------
     @property
@@ -310,6 +319,7 @@ class RealTimeLoop:
         self._service_estop()
         start = time.perf_counter()
         twist, frame, seq = self.channel.take(start, self.sim.t)
+        arrival = self.channel.taken_arrival
         try:
             telemetry = self.sim.step(twist, frame)
         except SimulationDiverged as exc:
@@ -320,9 +330,17 @@ class RealTimeLoop:
             log.exception("simulation step failed")
             self._diverge(f"internal error in the simulation step: {type(exc).__name__}: {exc}")
             return
-        self._seq = seq
+        self._seq, self._arrival = seq, arrival
         self._snapshot = self._make_snapshot(telemetry)
         self._stats.record(start, time.perf_counter() - start)
+        self._notify()
+
+    def _notify(self) -> None:
+        for callback in self._listeners:
+            try:
+                callback()
+            except Exception:  # a listener's bug must not stop the loop
+                log.exception("snapshot listener failed")
 
     def _diverge(self, reason: str) -> None:
         log.warning("simulation diverged: %s", reason)
@@ -341,6 +359,7 @@ class RealTimeLoop:
             current=self._current,
             estop=self.sim.estop,
             command_seq=self._seq,
+            command_arrival=self._arrival,
             speed=self._speed,
             workspace=self.sim.workspace,
             published=time.perf_counter(),
@@ -348,6 +367,7 @@ class RealTimeLoop:
 
     def _publish(self) -> Snapshot:
         self._snapshot = self._make_snapshot(self.sim.telemetry)
+        self._notify()
         return self._snapshot
 
     def _period(self) -> float | None:
@@ -381,7 +401,7 @@ class RealTimeLoop:
         self.sim.current = self._current
         self._diverged = False
         self._reason = ""
-        self._seq = None
+        self._seq = self._arrival = None
         self._restart_clock()
         return self._publish()
 

@@ -72,6 +72,7 @@ Vector12 = Annotated[list[float], Field(min_length=12, max_length=12)]
 Vector13 = Annotated[list[float], Field(min_length=13, max_length=13)]
 Quaternion = Annotated[list[float], Field(min_length=4, max_length=4, description="scalar-first [w, x, y, z]")]
 Flags12 = Annotated[list[bool], Field(min_length=12, max_length=12)]
+Flags6 = Annotated[list[bool], Field(min_length=6, max_length=6)]
 
 
 class Payload(BaseModel):
@@ -176,6 +177,10 @@ class CommandAck(Payload):
     coalesced: int = Field(
         default=0, ge=0, description="earlier messages that arrived meanwhile, replaced by this one unanswered"
     )
+    received: float = Field(
+        default=0.0, description="when the server received it, on the clock of the states' `wall` [s]"
+    )
+    answered: float = Field(default=0.0, description="when this answer was made, on the same clock [s]")
 
 
 class LeaseRevoked(Payload):
@@ -271,7 +276,12 @@ class CurrentState(Payload):
 
 
 class StateSnapshot(Payload):
-    """One published state of the loop (``GET /api/state`` and each ``/api/state/ws`` message)."""
+    """One published state of the loop (``GET /api/state`` and each ``/api/state/ws`` message).
+
+    Every field of :class:`uvms.Telemetry` that is not a pose appears here under its own name
+    (``server.state`` copies them; a test checks none is left out); the poses are given as
+    positions and quaternions.
+    """
 
     tick: int = Field(description="loop ticks since start: a new value means a new state")
     t: float = Field(description="simulation time [s]")
@@ -279,6 +289,7 @@ class StateSnapshot(Payload):
     xi: Vector13 = Field(description="[p_0b (3) m, Q_0b (4), q (6) rad]")
     zeta: Vector12 = Field(description="[body twist of F_b (6), q_dot (6)]")
     xi_d: Vector13 = Field(description="reference configuration")
+    zeta_d: Vector12 = Field(description="reference velocity")
     ee_position: Vector3 = Field(description="measured end-effector position in F_0 [m]")
     ee_quaternion: Quaternion = Field(description="measured end-effector attitude in F_0")
     ee_position_desired: Vector3 = Field(description="commanded end-effector position in F_0 [m]")
@@ -294,12 +305,27 @@ class StateSnapshot(Payload):
     linear_reason: str
     angular_reason: str
     psi_be: float = Field(description="[rad]")
+    W_diag: Vector12 = Field(description="diagonal of the weighting matrix W of the kinematic control")
     tau: Vector12 = Field(description="generalised forces [N, N m]")
     tau_saturated: Flags12
     joint_limit_margin: Vector6 = Field(description="distance of each joint to its nearest limit [rad]")
+    joint_stop: Flags6 = Field(description="joints resting on a hard stop")
     command: Vector6 = Field(description="the twist resolved this period, tool frame")
     command_clipped: bool
+    task_scale: float = Field(
+        description="factor the task was scaled by to respect the velocity and joint braking bounds (1 = none)"
+    )
+    command_limit: str = Field(
+        description="what the command governor took off the pilot's twist, in words ('' = nothing)"
+    )
+    hold_reason: str = Field(
+        description="why the loop holds ('' = flying): 'e-stop', or the watchdog's finding (a non-zero "
+        "twist once at rest resumes)"
+    )
     command_seq: int | None = Field(description="`seq` of the pilot command this state was computed with")
+    command_wall: float | None = Field(
+        description="when the server received that command, on the `wall` clock [s] (null: none)"
+    )
     current: Vector3 = Field(description="ocean current v_c in F_0 [m/s]")
     estop: bool
     paused: bool
@@ -308,14 +334,27 @@ class StateSnapshot(Payload):
     loop: LoopStats
 
 
-class Health(Payload):
-    """Liveness of the services."""
+class StartupStatus(Payload):
+    """How far the server's start has come (the first start compiles the numba kernels)."""
 
-    status: Literal["ok", "degraded"]
+    phase: str = Field(description="what it is doing, in words; 'ready' once the loop runs")
+    kernels_compiled: int = Field(description="kernels compiled so far in this start (0 when all came from the cache)")
+    kernel: str = Field(description="the kernel being compiled now ('' = none)")
+    elapsed: float = Field(description="seconds since the start began [s]")
+    error: str = Field(default="", description="why the start failed ('' = it did not)")
+
+
+class Health(Payload):
+    """Liveness of the services; answered from the first second on, while the kernels compile."""
+
+    status: Literal["starting", "ok", "degraded", "failed"] = Field(
+        description="starting: the loop is not up yet (see `startup`); failed: it never will be"
+    )
     loop_alive: bool
     scene: bool = Field(description="the viser scene is up")
     viser_port: int | None
     t: float
+    startup: StartupStatus
 
 
 # -- control settings -----------------------------------------------------------------------------

@@ -123,18 +123,30 @@ def test_websocket_close_zeroes_the_command_at_once(client: TestClient) -> None:
     wait_for(lambda: not np.any(state(client)["command"]), "the command to go to zero")
 
 
+def _at_rest(s: dict) -> bool:
+    return max(map(abs, s["zeta"][6:12])) < 0.05 and float(np.linalg.norm(s["zeta"][0:3])) < 0.05
+
+
+def _holds_at_the_measured_pose(s: dict) -> bool:
+    """Under a hold the commanded pose follows the measured one: the pilot resumes from where the arm stands."""
+    return np.allclose(s["ee_position_desired"], s["ee_position"], atol=1e-9) and np.allclose(
+        np.abs(np.dot(s["ee_quaternion_desired"], s["ee_quaternion"])), 1.0, atol=1e-9
+    )
+
+
 def test_estop_zeroes_the_command_and_holds(client: TestClient) -> None:
     token = claim(client)
     command(client, token, [0.2, 0, 0, 0, 0, 0], seq=1)
     wait_for(lambda: np.any(state(client)["command"]), "the command to apply")
     assert client.post("/api/teleop/estop", json={}).json()["engaged"] is True
-    assert command(client, token, [0.2, 0, 0, 0, 0, 0])["estop"] is True
-    wait_for(lambda: state(client)["estop"], "the e-stop to show")
-    held = state(client)
-    wait_for(lambda: state(client)["t"] > held["t"] + 0.2, "time to pass")
+    assert command(client, token, [0.2, 0, 0, 0, 0, 0])["estop"] is True  # the twist is ignored
+    engaged = wait_for(lambda: (s := state(client))["estop"] and s, "the e-stop to show")
+    assert engaged["hold_reason"] == "e-stop"
+    # a controlled stop from the measured state, then a hold: at rest within 5 s of sim time
+    rest = wait_for(lambda: (s := state(client))["t"] > engaged["t"] and _at_rest(s) and s, "the plant to come to rest")
+    assert rest["t"] - engaged["t"] < 5.0, rest["t"] - engaged["t"]
     later = state(client)
-    assert not np.any(later["command"])
-    assert later["ee_position_desired"] == held["ee_position_desired"]  # nothing commands motion
+    assert not np.any(later["command"]) and _holds_at_the_measured_pose(later)
     assert client.post("/api/teleop/estop", json={"engaged": False}, headers=bearer(token)).json()["engaged"] is False
 
 
@@ -164,19 +176,29 @@ def test_step_refused_while_running(client: TestClient) -> None:
     assert r.status_code == 409 and "pause" in r.json()["detail"]
 
 
-def test_divergence_pauses_and_reset_recovers(client: TestClient) -> None:
+def test_a_blow_up_or_a_watchdog_trip_is_published_and_reset_recovers(client: TestClient) -> None:
+    # every gain at the top of its range and a full-speed pilot: the closed loop either blows up
+    # (paused, diverged) or, first, trips its watchdog (holds): either way with a reason, the loop
+    # thread keeps running, and a reset recovers
     defaults = client.get("/api/control/settings").json()
     assert client.patch("/api/control/settings", json=DIVERGING).status_code == 200
     token = claim(client)
     command(client, token, [0.5, 0, 0, 0, 0, 0.5])
-    s = wait_for(lambda: (s := state(client))["diverged"] and s, "the divergence")
-    assert s["paused"] is True and "substeps" in s["reason"]
-    assert client.post("/api/sim/step").status_code == 409
+    s = wait_for(lambda: (s := state(client))["diverged"] or (s["hold_reason"].startswith("watchdog") and s), "a trip")
+    s = state(client) if s is True else s
+    command(client, token, [0, 0, 0, 0, 0, 0])  # the long deadman here: the pilot lets go
+    if s["diverged"]:
+        assert s["paused"] is True and "substeps" in s["reason"]
+        assert client.post("/api/sim/step").status_code == 409
+    else:
+        assert s["hold_reason"].startswith("watchdog: ") and s["paused"] is False, s["hold_reason"]
+        held = wait_for(lambda: (h := state(client))["t"] > s["t"] and h, "the hold to go on")
+        assert held["hold_reason"] == s["hold_reason"] and not np.any(held["command"])  # the twist is ignored
     assert client.get("/api/health").json()["loop_alive"] is True
     client.patch("/api/control/settings", json={"smc": defaults["smc"]})
     r = client.post("/api/sim/reset").json()
     assert r["diverged"] is False and r["reason"] == "" and r["paused"] is False
-    wait_for(lambda: state(client)["t"] > 0.1, "the simulation to run again")
+    wait_for(lambda: (s := state(client))["t"] > 0.1 and s["hold_reason"] == "", "the simulation to run again")
 
 
 def test_current_and_speed(client: TestClient) -> None:
@@ -228,7 +250,9 @@ def test_teleop_websocket_reports_bad_messages_and_stays_open(client: TestClient
             answer = ws.receive_json()
             assert answer["type"] == "error" and answer["status"] == 422 and answer["detail"], bad
         ws.send_json({"twist": [0, 0, 0.1, 0, 0, 0], "seq": 9})
-        assert ws.receive_json() == {
+        ack = ws.receive_json()
+        assert 0.0 < ack.pop("received") <= ack.pop("answered")  # on the clock of the states' `wall`
+        assert ack == {
             "type": "ack", "seq": 9, "twist": [0, 0, 0.1, 0, 0, 0], "frame": "tool", "clipped": False,
             "max_ee_speed": 0.5, "max_ee_rate": 0.5, "estop": False, "stale": False, "coalesced": 0,
         }  # fmt: skip

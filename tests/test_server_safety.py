@@ -128,8 +128,13 @@ def test_estop_takes_effect_at_the_next_tick_whatever_is_queued(http: httpx.Clie
         for f in steps:
             assert f.result().status_code == 200
     end = state(http)
-    assert end["estop"] is True and end["t"] > held["t"]  # the queued steps ran on, held
-    assert end["ee_position_desired"] == held["ee_position_desired"]  # nothing commanded motion
+    assert end["estop"] is True and end["t"] > held["t"] + 5.0  # the queued steps ran on, held
+    # a controlled stop from the measured state, then a hold: the twist ignored, the plant at rest,
+    # the commanded pose where the arm stands (the pilot resumes from there)
+    assert not any(end["command"]) and end["hold_reason"] == "e-stop"
+    assert max(map(abs, end["zeta"][6:12])) < 0.05 and np.linalg.norm(end["zeta"][0:3]) < 0.05, end["zeta"]
+    assert np.allclose(end["ee_position_desired"], end["ee_position"], atol=1e-9)
+    assert np.allclose(abs(np.dot(end["ee_quaternion_desired"], end["ee_quaternion"])), 1.0, atol=1e-9)
 
 
 # -- item 4: only the lease holder (or the key) steers; anyone may engage the e-stop ---------------

@@ -124,3 +124,25 @@ def test_lease_refuses_any_text_as_a_token() -> None:
         assert refused.value.status == 403
         assert lease.status(bad).yours is False
     lease.check(token)
+
+
+def test_stream_pacer_keeps_the_rate_and_sends_news_at_once() -> None:
+    from server.state import StreamPacer
+
+    p = StreamPacer(50.0, now=0.0)  # a full bucket of two
+    assert p.wait(urgent=False, now=0.0) == 0.0
+    p.sent(now=0.0)
+    # routine states wait for a full bucket (one token stays in reserve) ...
+    assert p.wait(urgent=False, now=0.0) == pytest.approx(0.02)
+    # ... a state with news goes out on the reserve at once
+    assert p.wait(urgent=True, now=0.0) == 0.0
+    p.sent(now=0.0)
+    assert p.wait(urgent=True, now=0.0) == pytest.approx(0.02)
+    # on average no more than the rate, whatever the mix: 1000 tries over 1 s
+    sent = 0
+    for i in range(1000):
+        now = i / 1000
+        if p.wait(urgent=i % 3 == 0, now=now) == 0.0:
+            p.sent(now=now)
+            sent += 1
+    assert sent <= 50 + 2

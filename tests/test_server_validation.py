@@ -141,12 +141,16 @@ STATE = {
     "in_wi": False, "ws_signed_distance": 0.1, "linear_mode": "still", "angular_mode": "following",
     "linear_reason": "inside W_i", "angular_reason": "", "psi_be": 0.1, "tau": [1.0] * 12,
     "tau_saturated": [False] * 12, "joint_limit_margin": [0.5] * 6, "command": [0.0] * 6, "command_clipped": False,
-    "command_seq": None, "current": [0.4, 0.1, 0.0], "estop": False, "paused": False, "diverged": False,
+    "zeta_d": [0.0] * 12, "W_diag": [1.0] * 12, "joint_stop": [False] * 6, "task_scale": 0.8,
+    "command_limit": "reach: the end effector waits for the vehicle to follow", "hold_reason": "",
+    "command_seq": 7, "command_wall": 0.021, "current": [0.4, 0.1, 0.0], "estop": False, "paused": False,
+    "diverged": False,
     "reason": "", "loop": {
         "target_rate": 125.0, "rate": 124.9, "tick_p50_ms": 0.2, "tick_p99_ms": 0.5, "tick_max_ms": 1.0,
         "overruns": 0, "late": 0, "ticks": 3, "speed": 1.0,
     },
 }  # fmt: skip
+STARTUP = {"phase": "compiling", "kernels_compiled": 12, "kernel": "uvms.dynamics.bodies.terms", "elapsed": 4.0}
 SMC = {
     "lambda": 6.0, "c": 16.0, "Kq": [10.0] * 6, "Kd": [10.0] * 12, "Ks": [50.0] * 12, "boundary_layer": 0.9,
     "estimate_scale": {"M": 0.9, "C": 1.2, "D": 1.3, "N": 0.75, "Xi": 0.0}, "tau_limit": None,
@@ -204,7 +208,15 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
     models.CurrentRequest: {"velocity": [0.4, 0.1, 0.0]},
     models.CurrentState: {"velocity": [0.4, 0.1, 0.0]},
     models.StateSnapshot: STATE,
-    models.Health: {"status": "ok", "loop_alive": True, "scene": True, "viser_port": 8080, "t": 1.0},
+    models.StartupStatus: STARTUP,
+    models.Health: {
+        "status": "ok",
+        "loop_alive": True,
+        "scene": True,
+        "viser_port": 8080,
+        "t": 1.0,
+        "startup": STARTUP,
+    },
     models.EstimateScale: SMC["estimate_scale"],
     models.SMCSettings: SMC,
     models.KinematicSettings: KINEMATIC,
@@ -236,3 +248,21 @@ def test_every_payload_model_round_trips() -> None:
         text = obj.model_dump_json(by_alias=True)
         assert model.model_validate_json(text) == obj, model.__name__
         assert model.model_validate(obj.model_dump(by_alias=True)) == obj, model.__name__
+
+
+def test_the_state_carries_every_telemetry_field_and_matches_its_schema(tmp_path) -> None:
+    from test_server_helpers import make_client
+
+    from server.state import POSE_FIELDS, TELEMETRY_FIELDS, state_model
+    from uvms import Telemetry
+
+    # every Telemetry field but the poses goes out under its own name; the poses as position + quaternion
+    assert set(TELEMETRY_FIELDS) | set(POSE_FIELDS) == set(Telemetry._fields)
+    assert set(TELEMETRY_FIELDS) <= set(models.StateSnapshot.model_fields)
+    with make_client(tmp_path) as c:
+        svc = c.app.state.services  # type: ignore[attr-defined]
+        assert c.get("/api/state").status_code == 200
+        snap, text = svc.cache.get()
+        sent = models.StateSnapshot.model_validate_json(text)
+        # the hot path's msgspec JSON is what the pydantic schema would send (the loop statistics are read later)
+        assert sent == state_model(snap, svc.loop).model_copy(update={"loop": sent.loop})

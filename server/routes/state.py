@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import asyncio
-import time
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 
 from server.loop import Snapshot
 from server.models import Health, StateSnapshot
-from server.services import Services, services, ws_services
+from server.services import STARTING, Services, services, ws_services
+from server.state import StreamPacer, news
 
 router = APIRouter(prefix="/api", tags=["state"])
 
@@ -20,8 +20,16 @@ MAX_STATE_RATE = 60.0  # Hz; the issue's ceiling, also a display's refresh rate
 
 
 @router.get("/health")
-def health(svc: Svc) -> Health:
-    """Whether the loop thread (and the 3D scene) are up."""
+def health(request: Request) -> Health:
+    """Whether the loop thread (and the 3D scene) are up; while the server starts, how far it is."""
+    startup = request.app.state.startup
+    svc: Services | None = getattr(request.app.state, "services", None)
+    if svc is None:
+        failed = bool(startup.status().error)
+        return Health(
+            status="failed" if failed else "starting", loop_alive=False, scene=False, viser_port=None, t=0.0,
+            startup=startup.status(),
+        )  # fmt: skip
     alive = svc.loop.alive
     return Health(
         status="ok" if alive else "degraded",
@@ -29,10 +37,11 @@ def health(svc: Svc) -> Health:
         scene=svc.scene is not None,
         viser_port=svc.scene.port if svc.scene is not None else None,
         t=svc.loop.snapshot.telemetry.t,
+        startup=startup.status(),
     )
 
 
-@router.get("/state", response_model=StateSnapshot)
+@router.get("/state", response_model=StateSnapshot, responses=STARTING)
 def state(svc: Svc) -> Response:
     """The latest published state (see :class:`StateSnapshot` for the keys, frames and units)."""
     _, text = svc.cache.get()
@@ -44,19 +53,22 @@ async def state_ws(
     websocket: WebSocket,
     rate: Annotated[float, Query(gt=0.0, le=MAX_STATE_RATE, description="messages per second [Hz]")] = 30.0,
 ) -> None:
-    """Stream :class:`StateSnapshot` JSON: each new state, at most ``rate`` times a second."""
+    """Stream :class:`StateSnapshot` JSON: the latest state, at most ``rate`` times a second on average.
+
+    Pushed as the loop publishes; a state superseded before its turn is skipped. A state with
+    news (a new pilot command, the e-stop, a hold, a pause) goes out at once, on a one-message
+    reserve (``server.state.StreamPacer``: bursts of at most two). Closed with 1013 while the
+    server is still starting.
+    """
     svc = ws_services(websocket)
     await websocket.accept()
-    period = 1.0 / min(rate, svc.settings.state_ws_max_rate)
+    pacer = StreamPacer(min(rate, svc.settings.state_ws_max_rate))
     # the client has nothing to send; reading anyway is how its leaving is noticed while paused
     closed = asyncio.ensure_future(websocket.receive())
     last: Snapshot | None = None
-    due = time.perf_counter()
+    last_news: tuple[object, ...] | None = None
     try:
         while True:
-            # sends are due on a fixed grid of the period: waiting for a new state does not push
-            # the next send back, so a state waits at most one period plus one tick to go out
-            await asyncio.sleep(max(0.0, due - time.perf_counter()))
             newer = asyncio.ensure_future(svc.hub.wait_newer(last))
             await asyncio.wait({newer, closed}, return_when=asyncio.FIRST_COMPLETED)
             if closed.done():
@@ -67,9 +79,22 @@ async def state_ws(
             if not newer.done():
                 newer.cancel()
                 continue
-            last, text = svc.cache.get(newer.result())
+            snap = newer.result()
+            delay = pacer.wait(news(snap) != last_news)
+            if delay > 0:
+                # not yet: wait for the slot, or for a newer state (which may carry news)
+                newer = asyncio.ensure_future(svc.hub.wait_newer(snap, timeout=delay))
+                await asyncio.wait({newer, closed}, return_when=asyncio.FIRST_COMPLETED)
+                if not newer.done():
+                    newer.cancel()
+                    continue  # the client spoke or left: handled at the top
+                snap = newer.result()
+                if pacer.wait(news(snap) != last_news) > 0:
+                    continue  # a newer routine state: still not its turn
+            last, text = svc.cache.get(snap)
+            last_news = news(snap)
+            pacer.sent()
             await websocket.send_text(text)
-            due = max(due + period, time.perf_counter() - period)
     except (WebSocketDisconnect, ConnectionError):
         return
     finally:

@@ -64,13 +64,16 @@ def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = Non
     # (passed as "tool", i.e. unrotated) is exactly the library's clipping in the tool frame.
     twist, clipped = tool_twist(msg.twist, "tool", _IDENTITY, _IDENTITY, (kc.max_ee_speed, kc.max_ee_rate))
     snap = svc.loop.snapshot
-    stale = arrival is not None and time.perf_counter() - arrival > svc.channel.deadman
+    now = time.perf_counter()
+    arrival = now if arrival is None else arrival
+    stale = now - arrival > svc.channel.deadman
     if not snap.estop and not stale:
         svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival)
+    origin = svc.loop.started  # the clock of the states' `wall`: a client relates the two
     return CommandAck(
         seq=msg.seq, twist=twist.tolist(), frame=msg.frame, clipped=clipped,
         max_ee_speed=kc.max_ee_speed, max_ee_rate=kc.max_ee_rate, estop=snap.estop, stale=stale,
-        coalesced=coalesced,
+        coalesced=coalesced, received=arrival - origin, answered=time.perf_counter() - origin,
     )  # fmt: skip
 
 
