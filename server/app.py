@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
+import numpy as np
 from fastapi import FastAPI
 
 from server import errors
@@ -19,19 +21,29 @@ from server.routes import control, pages, runs, sim, state, teleop
 from server.runs import RunManager
 from server.services import Services
 from server.settings import Settings
+from server.startup import Startup
 from server.state import SnapshotHub, StateCache
 from uvms import ControlConfig, Simulation, load_model
 
 log = logging.getLogger(__name__)
 
 
-def build_services(settings: Settings) -> Services:
-    """The simulation and its loop, the run store and the scene (if enabled), all started."""
+def build_services(settings: Settings, phase: Callable[[str], None] = lambda _: None) -> Services:
+    """The simulation and its loop, the run store and the scene (if enabled), all started.
+
+    Args:
+        settings: the server's settings.
+        phase: told what is being done now, in words (the start's progress).
+    """
+    phase("loading the model")
     model = load_model(settings.model)
     config = dataclasses.replace(ControlConfig.from_table(model.raw), dt=settings.control_period)
+    phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
     simulation = Simulation(model, config)
-    # the first step loads compiled kernels (~0.1 s): pay for it before the clock starts
+    phase("compiling the closed loop's step (first start only)")
+    # the first step loads or compiles its kernels: pay for it before the clock starts
     simulation.step()
+    simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
     simulation.reset()
     channel = CommandChannel(settings.deadman)
     loop = RealTimeLoop(simulation, channel)
@@ -40,10 +52,12 @@ def build_services(settings: Settings) -> Services:
         hub=SnapshotHub(loop), default_config=simulation.config,
     )  # fmt: skip
     svc.cache.get()  # compiles the W_s distance kernel now, not under the first client (GIL held)
+    phase("starting the loop")
     loop.start()
     svc.runs = RunManager(settings.runs_dir, settings.max_queued_runs, settings.run_workers)
     svc.runs.start()
     if settings.viser:
+        phase("starting the 3D scene")
         from server.scene import Scene  # viser is heavy: tests of the API alone never import it
 
         def authorize(value: str | None) -> None:
@@ -63,27 +77,46 @@ def stop_services(svc: Services) -> None:
     svc.loop.stop()
 
 
-def create_app(settings: Settings | None = None, on_ready: Callable[[Services], None] | None = None) -> FastAPI:
-    """The app; its services start when the lifespan is entered (``with TestClient(app)``, uvicorn).
+def create_app(
+    settings: Settings | None = None,
+    on_ready: Callable[[Services], None] | None = None,
+    say: Callable[[str], None] | None = None,
+) -> FastAPI:
+    """The app; its services start in the background when the lifespan is entered (``with TestClient(app)``, uvicorn).
+
+    The HTTP side answers at once: ``/api/health`` tells how far the start is, the pages load,
+    every other route is a 503 until the loop runs (``server.startup``).
 
     Args:
         settings: default: from the environment.
         on_ready: called once the services are up (``uvms serve`` prints its URLs there).
+        say: prints the start's progress (``uvms serve``: the terminal).
     """
     settings = settings or Settings.from_sources()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        svc = build_services(settings)
-        app.state.services = svc
-        svc.hub.start()
-        if on_ready is not None:
-            on_ready(svc)
+        aio = asyncio.get_running_loop()
+
+        def ready(svc: Services) -> None:
+            def publish() -> None:
+                svc.hub.start()
+                app.state.services = svc  # from here on the routes see the services
+                if on_ready is not None:
+                    on_ready(svc)
+
+            aio.call_soon_threadsafe(publish)
+
+        startup = Startup(lambda phase: build_services(settings, phase), ready, say, helper=settings.compile_helper)
+        app.state.startup = startup
+        startup.start()
         try:
             yield
         finally:
-            await svc.hub.stop()
-            stop_services(svc)
+            svc = await asyncio.to_thread(startup.stop)
+            if svc is not None:
+                await svc.hub.stop()
+                stop_services(svc)
 
     app = FastAPI(
         title="uvms simulator",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import socket
+import time
 
 import uvicorn
 
@@ -43,15 +44,24 @@ def serve(args: argparse.Namespace) -> int:
         return 2
     settings = settings.model_copy(update={"port": sock.getsockname()[1]})
 
+    began = time.perf_counter()
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+
     def announce(svc: Services) -> None:
-        base = f"http://{settings.host}:{settings.port}"
-        print(f"uvms serve: simulator at {base}/  (API docs: {base}/docs)", flush=True)
         if svc.scene is not None:
-            print(f"uvms serve: 3D scene at http://{settings.host}:{svc.scene.port}/", flush=True)
+            say(f"uvms serve: 3D scene at http://{settings.host}:{svc.scene.port}/")
+        say(f"uvms serve: ready, the loop runs (started in {time.perf_counter() - began:.1f} s)")
 
     config = uvicorn.Config(
-        create_app(settings, on_ready=announce), log_level="warning", ws_max_size=WS_MAX_MESSAGE, server_header=False
-    )
+        create_app(settings, on_ready=announce, say=say), log_level="warning", ws_max_size=WS_MAX_MESSAGE,
+        server_header=False,
+    )  # fmt: skip
+    base = f"http://{settings.host}:{settings.port}"
+    # the socket listens already: the page and /api/health answer while the kernels load or compile
+    say(f"uvms serve: simulator at {base}/  (API docs: {base}/docs)")
+    say("uvms serve: starting (a first start after an install or an edit compiles the kernels: about half a minute)")
     server = uvicorn.Server(config)
     server.run(sockets=[sock])
     return 0

@@ -6,13 +6,14 @@ import asyncio
 import re
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-from fastapi import HTTPException, Request, WebSocket
+from fastapi import HTTPException, Request, WebSocket, WebSocketException
 
 from server.channel import CommandChannel
 from server.lease import Lease
 from server.loop import LoopStateError, RealTimeLoop
+from server.models import ErrorResponse
 from server.settings import Settings
 from server.state import SnapshotHub, StateCache
 from uvms import ControlConfig
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
+WS_TRY_AGAIN = 1013  # close code: the server is starting
 ACTION_TIMEOUT = 30.0  # s a handler waits for the loop to run its action (a long single-step run)
 
 
@@ -43,14 +45,32 @@ class Services:
     settings_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
 
 
+STARTING: dict[int | str, dict[str, Any]] = {
+    503: {"model": ErrorResponse, "description": "the server is still starting (compiling its kernels)"}
+}
+
+
+def _starting(app: Any) -> str:
+    status = app.state.startup.status()
+    if status.error:
+        return f"the simulator failed to start: {status.error}"
+    return f"the simulator is starting ({status.phase}, {status.elapsed:.0f} s); see /api/health"
+
+
 def services(request: Request) -> Services:
-    """FastAPI dependency: the app's services."""
-    return request.app.state.services
+    """FastAPI dependency: the app's services (503 while the server is still starting)."""
+    svc = getattr(request.app.state, "services", None)
+    if svc is None:
+        raise HTTPException(503, detail=_starting(request.app), headers={"Retry-After": "1"})
+    return svc
 
 
 def ws_services(websocket: WebSocket) -> Services:
-    """The same for WebSocket routes."""
-    return websocket.app.state.services
+    """The same for WebSocket routes (closed with 1013, try again later, while starting)."""
+    svc = getattr(websocket.app.state, "services", None)
+    if svc is None:
+        raise WebSocketException(code=WS_TRY_AGAIN, reason=_starting(websocket.app)[:120])
+    return svc
 
 
 # an absolute path (at least one folder deep): the server's layout is nobody else's business

@@ -69,6 +69,8 @@ class Settings(BaseModel):
         allowed_hosts: the ``Host`` header values served (DNS rebinding guard), besides the
             loopback names and ``host`` itself when it is a specific address.
         lease_idle: an idle lease (no command and no teleop WebSocket for this long [s]) expires.
+        compile_helper: on a first start, compile the plant's kernels in a helper process
+            alongside (``server.startup``).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -87,6 +89,7 @@ class Settings(BaseModel):
     api_key: str | None = Field(default=None, min_length=MIN_API_KEY_LENGTH, max_length=128)
     allowed_hosts: tuple[str, ...] = ()
     lease_idle: float = Field(default=30.0, ge=0.5, le=86400.0)
+    compile_helper: bool = True
 
     @field_validator("allowed_hosts", mode="before")
     @classmethod

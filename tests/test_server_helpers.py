@@ -37,10 +37,14 @@ class Served:
 
 
 @contextmanager
-def served(runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, ...] = ()) -> Iterator[Served]:
+def served(
+    runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, ...] = (), ready: bool = True
+) -> Iterator[Served]:
     """Start ``uvms serve`` on free loopback ports; stop it (if still running) on exit.
 
     ``env`` adds environment variables (``UVMS_API_KEY``, ``UVMS_DEADMAN``, ...), ``args`` flags.
+    With ``ready`` it returns once the loop runs (the scene's port is then known too), else as
+    soon as the URL is printed (``viser_port`` is then 0).
     """
     import pytest
 
@@ -50,9 +54,9 @@ def served(runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, .
         [*cmd, *args], cwd=ROOT, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     assert proc.stdout is not None
-    base, viser_port, seen = None, None, []
+    base, viser_port, up, seen = None, None, False, []
     end = time.monotonic() + STARTUP
-    while (base is None or viser_port is None) and time.monotonic() < end:
+    while not (base is not None and (not ready or (up and viser_port is not None))) and time.monotonic() < end:
         line = proc.stdout.readline()
         if not line and proc.poll() is not None:
             break
@@ -61,6 +65,9 @@ def served(runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, .
             base = m.group(1)
         if m := re.search(r"3D scene at http://127\.0\.0\.1:(\d+)/", line):
             viser_port = int(m.group(1))
+        up = up or "ready, the loop runs" in line
+    if not ready and base is not None:
+        viser_port = viser_port or 0
     if base is None or viser_port is None:
         proc.kill()
         pytest.fail("uvms serve did not start:\n" + "".join(seen))
@@ -81,15 +88,26 @@ def served(runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, .
                 proc.wait()
 
 
-def make_client(runs_dir: Path, **settings: Any) -> TestClient:
+class ReadyClient(TestClient):
+    """A TestClient whose ``with`` returns once the app's loop runs (the app starts it in the background)."""
+
+    def __enter__(self) -> ReadyClient:
+        super().__enter__()
+        wait_for(lambda: self.get("/api/health").json()["status"] != "starting", "the server to start", STARTUP)
+        assert self.get("/api/health").json()["status"] == "ok", self.get("/api/health").text
+        return self
+
+
+def make_client(runs_dir: Path, **settings: Any) -> ReadyClient:
     """A TestClient of an app without the viser scene (enter it with ``with`` to run the lifespan).
 
     It sends the API key as its bearer token, so it may do what a script holding the key may.
     """
     values: dict[str, Any] = {
-        "viser": False, "runs_dir": runs_dir, "api_key": API_KEY, "allowed_hosts": ("testserver",), **settings,
+        "viser": False, "runs_dir": runs_dir, "api_key": API_KEY, "allowed_hosts": ("testserver",),
+        "compile_helper": False, **settings,
     }  # fmt: skip
-    return TestClient(create_app(Settings.from_sources(environ={}, **values)), headers=bearer(API_KEY))
+    return ReadyClient(create_app(Settings.from_sources(environ={}, **values)), headers=bearer(API_KEY))
 
 
 def bearer(credential: str) -> dict[str, str]:

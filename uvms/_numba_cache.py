@@ -43,3 +43,48 @@ def configure() -> str:
 
     numba.config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]
     return str(folder)
+
+
+def warm_plant() -> None:
+    """Compile (or load) the plant's kernels as the closed loop calls them, naming each on stdout.
+
+    ``uvms serve`` runs this in a helper process on a first start (``python -m uvms._numba_cache
+    plant``), so that the dynamics compile on one core while the server compiles the workspace and
+    the controllers on the other; both write into the same cache.
+    """
+    import sys
+
+    from numba.core import event
+
+    class _Say(event.Listener):
+        def on_start(self, ev: object) -> None:
+            pass
+
+        def on_end(self, ev: object) -> None:
+            func = getattr(getattr(ev, "data", {}).get("dispatcher"), "py_func", None)
+            if func is not None:
+                print(f"compiled {func.__module__}.{func.__qualname__}", flush=True)
+
+    event.register("numba:compile", _Say())
+    import numpy as np
+
+    from uvms.dynamics import total
+    from uvms.integrator import integrate
+    from uvms.model import load_model
+
+    model = load_model()
+    data = model.create_data()
+    xi, zeta, tau, current = model.xi0.copy(), np.zeros(12), np.zeros(12), np.array([0.4, 0.1, 0.0])
+    integrate(model, xi, zeta, tau, current, 0.008)
+    total.mass_matrix(model, data, xi)
+    total.dynamics_terms(model, data, xi, zeta, current)
+    total.forward_dynamics(model, data, xi, zeta, tau, current)
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    import sys
+
+    configure()
+    if sys.argv[1:] == ["plant"]:
+        warm_plant()

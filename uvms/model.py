@@ -300,6 +300,7 @@ def _mass_and_unit_damping(model: Model, body_array: np.ndarray, xi: np.ndarray)
     unit = body_array.copy()
     unit[:, 8:14] += unit[:, 14:20]
     unit[:, 14:20] = 0.0
+    unit.flags.writeable = False  # as the model's own body_array: one compiled signature of bodies.terms
     out = [np.empty((12, 12)), np.empty((12, 12)), np.empty((12, 12)), np.empty(12), np.empty(12)]
     bodies.terms(model.dh, unit, model.added_mass_origin, model.env, xi, np.zeros(12), np.zeros(3), *out)
     M = rigid.mass_matrix(model, model.data, xi_to_pin(xi, np.empty(13))) + out[0]

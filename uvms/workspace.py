@@ -121,8 +121,11 @@ def validate_mesh(mesh: trimesh.Trimesh) -> None:
     Raises:
         WorkspaceError: naming the first check that failed.
     """
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(mesh.faces, dtype=np.int64)
+    # read-only C arrays, as Workspace holds them: the kernels are compiled for one signature only
+    V = np.array(mesh.vertices, dtype=np.float64, order="C")
+    F = np.array(mesh.faces, dtype=np.int64, order="C")
+    V.flags.writeable = False
+    F.flags.writeable = False
     if F.shape[0] == 0 or V.shape[0] == 0:
         raise WorkspaceError("mesh check 'not empty' failed: the mesh has no faces")
     if not np.isfinite(V).all():

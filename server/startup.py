@@ -1,0 +1,215 @@
+"""The server's start: the HTTP side answers at once, the simulation comes up behind it and says how far it is.
+
+The first start after an install or an edit compiles the numba kernels (about half a minute on
+two cores; later starts load them from the cache in ``~/.cache/uvms``). Meanwhile the page and
+``/api/health`` answer (``status: "starting"`` with the phase, the kernels compiled so far and the
+one being compiled), every other route is a 503, and the terminal prints the progress.
+
+Compiling is spread over the cores: while this process builds the workspace and the closed loop
+(its own thread), a helper process compiles the plant's kernels (dynamics and integrator, the
+largest share) into the same cache (``python -m uvms._numba_cache plant``), where this process
+then finds them. It is only started when the cache does not hold them yet.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from server.models import StartupStatus
+
+log = logging.getLogger(__name__)
+
+PRINT_EVERY = 2.0  # s between progress lines on the terminal
+
+
+@dataclass
+class _Progress:
+    phase: str = "starting"
+    compiled: int = 0
+    kernel: str = ""
+    error: str = ""
+
+
+class KernelWatch:
+    """Counts numba compilations in this process (and those a helper reports), naming the current one."""
+
+    def __init__(self, on_change: Callable[[], None]) -> None:
+        self.compiled = 0
+        self.current = ""
+        self._depth = 0
+        self._on_change = on_change
+        self._lock = threading.Lock()
+
+    def install(self) -> None:
+        """Listen to numba's compile events from now on (process-wide)."""
+        from numba.core import event
+
+        watch = self
+
+        class _Listener(event.Listener):
+            def on_start(self, ev: Any) -> None:
+                watch.started(_name(ev))
+
+            def on_end(self, ev: Any) -> None:
+                watch.ended()
+
+        event.register("numba:compile", _Listener())
+
+    def started(self, name: str) -> None:
+        """A kernel's compilation began."""
+        with self._lock:
+            self._depth += 1
+            if name.startswith("uvms"):
+                self.current = name
+        self._on_change()
+
+    def ended(self) -> None:
+        """A compilation ended (the outermost one counts as one kernel)."""
+        with self._lock:
+            self._depth = max(0, self._depth - 1)
+            self.compiled += 1
+            if self._depth == 0:
+                self.current = ""
+        self._on_change()
+
+    def helper_compiled(self, name: str) -> None:
+        """A kernel the helper process compiled."""
+        with self._lock:
+            self.compiled += 1
+            if not self.current:
+                self.current = name
+        self._on_change()
+
+
+def _name(ev: Any) -> str:
+    func = getattr(ev.data.get("dispatcher"), "py_func", None)
+    return f"{func.__module__}.{func.__qualname__}" if func is not None else "?"
+
+
+class Startup:
+    """Builds the services in a thread and reports how far it is.
+
+    Args:
+        build: builds and starts the services; called with ``phase(text)`` to report a new phase.
+        ready: called with the services once they are up (in the build thread).
+        say: prints a progress line (the terminal; None: quiet).
+        helper: start the helper process that compiles the plant's kernels when they are not cached.
+    """
+
+    def __init__(
+        self,
+        build: Callable[[Callable[[str], None]], Any],
+        ready: Callable[[Any], None],
+        say: Callable[[str], None] | None = None,
+        helper: bool = True,
+    ) -> None:
+        self._build = build
+        self._ready = ready
+        self._say = say
+        self._helper_wanted = helper
+        self._progress = _Progress()
+        self._began = time.perf_counter()
+        self._printed = 0.0
+        self.watch = KernelWatch(self._changed)
+        self._thread = threading.Thread(target=self._run, name="uvms-startup", daemon=True)
+        self._helper: subprocess.Popen[str] | None = None
+        self.done = threading.Event()
+        self.services: Any = None
+
+    # -- what the routes read ---------------------------------------------------------------------
+    def status(self) -> StartupStatus:
+        """The start's progress now."""
+        p = self._progress
+        return StartupStatus(
+            phase=p.phase, kernels_compiled=self.watch.compiled, kernel=self.watch.current,
+            elapsed=time.perf_counter() - self._began, error=p.error,
+        )  # fmt: skip
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Begin in the background."""
+        self._began = time.perf_counter()
+        self.watch.install()
+        if self._helper_wanted and not _plant_cached():
+            self._start_helper()
+        self._thread.start()
+
+    def stop(self, timeout: float = 60.0) -> Any:
+        """Wait for the build to end (it cannot be interrupted half-way); the services, if any were built."""
+        if self._helper is not None and self._helper.poll() is None:
+            self._helper.terminate()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+        return self.services
+
+    # -- the build thread -------------------------------------------------------------------------
+    def _phase(self, text: str) -> None:
+        self._progress.phase = text
+        self._print(force=True)
+
+    def _run(self) -> None:
+        try:
+            svc = self._build(self._phase)
+        except Exception as exc:  # shown on /api/health and the terminal; the HTTP side stays up
+            log.exception("the simulator failed to start")
+            self._progress.error = f"{type(exc).__name__}: {exc}"
+            self._progress.phase = "failed"
+            self._print(force=True)
+            self.done.set()
+            return
+        self.services = svc
+        self._progress.phase = "ready"
+        self.watch.current = ""
+        self._ready(svc)
+        self.done.set()
+
+    def _start_helper(self) -> None:
+        cmd = [sys.executable, "-m", "uvms._numba_cache", "plant"]
+        try:
+            self._helper = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        except OSError:
+            log.warning("could not start the kernel compiler helper; compiling in this process only")
+            return
+        stdout = self._helper.stdout
+        assert stdout is not None
+
+        def read() -> None:
+            for line in stdout:
+                if line.startswith("compiled "):
+                    self.watch.helper_compiled(line.split(" ", 1)[1].strip())
+
+        threading.Thread(target=read, name="uvms-compile-helper", daemon=True).start()
+
+    # -- the terminal -----------------------------------------------------------------------------
+    def _changed(self) -> None:
+        self._print()
+
+    def _print(self, force: bool = False) -> None:
+        if self._say is None:
+            return
+        now = time.perf_counter()
+        if not force and now - self._printed < PRINT_EVERY:
+            return
+        self._printed = now
+        s = self.status()
+        kernels = f"; {s.kernels_compiled} kernels compiled" if s.kernels_compiled else ""
+        current = f" (now {s.kernel})" if s.kernel else ""
+        self._say(f"uvms serve: {s.phase}{kernels}{current}, {s.elapsed:.0f} s")
+
+
+def _plant_cached() -> bool:
+    """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
+    import os
+    from pathlib import Path
+
+    folder = os.environ.get("NUMBA_CACHE_DIR", "")
+    if not folder or not Path(folder).is_dir():
+        return False
+    return any(Path(folder).rglob("bodies.terms-*.nbi")) and any(Path(folder).rglob("integrator.rk4-*.nbi"))
