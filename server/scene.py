@@ -46,6 +46,12 @@ TRAIL_POINTS = 300  # 10 s of trail at 30 Hz
 SEABED_DEPTH = 8.0  # m below the start of the vehicle
 CURRENT_ARROW_SCALE = 2.0  # m of arrow per m/s of current
 
+# uPlot reads x as Unix time by default (axes of calendar dates): ours is simulation seconds
+SIM_TIME_AXIS: dict[str, Any] = {"x": {"time": False}}
+# the pilot's first view: from behind and above the vehicle, looking along its +x (forward), so
+# that W (forward in the vehicle frame, the console's default) moves the end effector away
+CAMERA_BEHIND = (-5.0, -1.5, 2.5)
+
 WATER = (12, 44, 72)
 WS_INSIDE = (80, 170, 255)
 WS_OUTSIDE = (255, 140, 40)
@@ -111,6 +117,9 @@ class Scene:
     def _build_scene(self) -> None:
         s = self.server.scene
         s.set_up_direction("+z")
+        p0 = self.loop.snapshot.telemetry.xi[0:3]
+        self.server.initial_camera.position = tuple((p0 + np.array(CAMERA_BEHIND)).tolist())
+        self.server.initial_camera.look_at = tuple((p0 + np.array([1.5, 0.0, 0.0])).tolist())
         s.configure_fog(6.0, 40.0, color=WATER)
         s.add_grid(
             "/seabed", width=80.0, height=80.0, cell_size=1.0, section_size=5.0,
@@ -170,6 +179,7 @@ class Scene:
                 ),
                 title="End-effector error (commanded - measured)",
                 aspect=1.6,
+                scales=SIM_TIME_AXIS,
             )
             self._tau_plot = gui.add_uplot(
                 (empty, empty, empty, empty),
@@ -181,6 +191,7 @@ class Scene:
                 ),
                 title="tau",
                 aspect=1.6,
+                scales=SIM_TIME_AXIS,
             )
 
         self.server.on_client_connect(self._steer_panel)

@@ -318,3 +318,60 @@ def test_only_the_pilot_releases_the_estop_and_a_lost_lease_is_shown(
     page.wait_for_selector("#claim:enabled", timeout=WAIT * 1000)
     # the refused release is logged by the browser as a failed resource load, nothing else
     assert [e for e in errors if "status of 401" not in e and "status of 403" not in e] == []
+
+
+def test_default_frame_w_moves_forward_and_the_hud_shows_the_latency_legs(
+    console: tuple[Any, list[str]], http: httpx.Client
+) -> None:
+    page, errors = console
+    # the default frame is the vehicle's: W is forward as the pilot sees the vehicle (it starts at yaw 0)
+    assert page.input_value("#frame") == "vehicle"
+    assert abs(http.get("/api/state").json()["xi"][3]) > 0.999
+    _claim(page)
+    start = _ee(http)
+    page.keyboard.down("w")
+    _wait_for("the end effector to move forward (+x)", _moved(http, start, 0, 1.0))
+    now = _ee(http)
+    assert now[0] - start[0] > abs(now[1] - start[1]), "forward, not sideways"
+    # a few key presses, each one input event -> first frame showing it, split into its legs
+    page.keyboard.up("w")
+    for key in "wawd" * 3:
+        page.keyboard.down(key)
+        time.sleep(0.15)
+        page.keyboard.up(key)
+    lat = _wait_for("latency samples", lambda: (L := page.evaluate("window.uvmsConsole.latency()"))["n"] >= 3 and L)
+    for leg in ("p50", "p95", "up", "loop", "down"):
+        assert isinstance(lat[leg], (int, float)), (leg, lat)
+    assert lat["p95"] >= lat["p50"] > 0 and lat["loop"] >= 0
+    page.keyboard.down("w")  # the HUD shows the figures while driving
+    page.wait_for_function("document.getElementById('h-lat').textContent.includes(' ms')", timeout=WAIT * 1000)
+    legs = page.inner_text("#h-legs")
+    assert "up" in legs and "sim" in legs and "down" in legs, legs
+    _shot(page, "web-latency-legs.png")
+    page.keyboard.up("w")
+    _stopped_by_page(page, http)
+    assert errors == []
+
+
+@pytest.mark.parametrize(
+    ("width", "height", "touch"), [(1280, 600, False), (1024, 768, True), (768, 1024, True)], ids=str
+)
+def test_console_is_usable_on_small_screens(
+    browser: Any, base: str, http: httpx.Client, width: int, height: int, touch: bool
+) -> None:
+    page = browser.new_page(viewport={"width": width, "height": height}, has_touch=touch)
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(base + "/?scene=0")
+    page.wait_for_selector("#link.ok", timeout=WAIT * 1000)
+    page.wait_for_function("document.getElementById('h-depth').textContent.endsWith(' m')", timeout=WAIT * 1000)
+    size = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.scrollHeight]")
+    assert size[0] <= width and size[1] <= height, "the page scrolls"
+    # what a pilot needs without scrolling: claim, both sticks, the e-stop, and the HUD
+    for el in ("#claim", "#stick-lin", "#stick-ang", "#estop", "#hud"):
+        box = page.locator(el).bounding_box()
+        assert box is not None and box["y"] >= 0 and box["y"] + box["height"] <= height + 0.5, (el, box)
+        assert box["x"] >= 0 and box["x"] + box["width"] <= width + 0.5, (el, box)
+    _shot(page, f"web-{width}x{height}.png")
+    page.close()
+    assert errors == []

@@ -4,7 +4,9 @@
 "use strict";
 (() => {
   const $ = (id) => document.getElementById(id);
-  const SEND_HZ = 40; // steady stream while active: well above what the 300 ms deadman needs
+  const SEND_HZ = 40; // steady re-send of an unchanged command: well above what the 300 ms deadman needs
+  const MIN_GAP_MS = 1000 / 60; // a changed command goes out at once, at most this often
+  const LAT_WINDOW_MS = 5000, LAT_WARN_MS = 100, LAT_ALARM_MS = 200; // the HUD's latency figures
   const FINE = 0.25; // Shift
   const LEASE_POLL_MS = 2000; // how often the lease is looked at (expiry, takeover)
   // per tab: a reload gets its own lease back; another tab is another pilot
@@ -22,9 +24,17 @@
     sticks: { lin: [0, 0], ang: [0, 0] }, // normalised [-1, 1], screen right / up
     holds: [0, 0, 0, 0, 0, 0],
     pad: [0, 0, 0, 0, 0, 0],
-    pending: new Map(), // seq -> send time, for the latency shown in the HUD
-    latency: null,
+    pending: new Map(), // seq -> {tInput, tSend, received, ...}: the legs of its latency
+    inputAt: null, // performance.now() of the earliest input event not sent yet
+    lastSend: -1e9, lastSent: null, gapTimer: null,
+    clock: [], // recent {rtt, offset} from the acks: offset = server clock - this page's [ms]
+    samples: [], // {at, total, up, loop, down} [ms], the last LAT_WINDOW_MS
   };
+  // an input event: its time stamp (the event's own, when the browser created it) starts the latency
+  function noteInput(t) {
+    const at = Number.isFinite(t) && t > 0 ? t : performance.now();
+    ui.inputAt = ui.inputAt === null ? at : Math.min(ui.inputAt, at);
+  }
 
   function say(text, cls) {
     const m = $("message");
@@ -64,11 +74,11 @@
     ui.fine = ev.shiftKey;
     if (typing()) return;
     if (ev.code === "Space") { ev.preventDefault(); if (!ev.repeat) setEstop(true); return; }
-    if (KEYMAP[ev.code]) { ev.preventDefault(); ui.keys.add(ev.code); tick(); }
+    if (KEYMAP[ev.code]) { ev.preventDefault(); if (!ev.repeat) noteInput(ev.timeStamp); ui.keys.add(ev.code); tick(); }
   });
   document.addEventListener("keyup", (ev) => {
     ui.fine = ev.shiftKey;
-    if (ui.keys.delete(ev.code)) tick(); // zero goes out at once, not at the next period
+    if (ui.keys.delete(ev.code)) { noteInput(ev.timeStamp); tick(); } // zero goes out at once
   });
   // a key held while the window loses focus never gets its keyup: drop everything held
   window.addEventListener("blur", () => { ui.keys.clear(); releaseHolds(); tick(); });
@@ -89,6 +99,7 @@
       let x = (ev.clientX - b.left - r) / r, y = -(ev.clientY - b.top - r) / r;
       const n = Math.hypot(x, y);
       if (n > 1) { x /= n; y /= n; }
+      noteInput(ev.timeStamp);
       place(x, y);
       tick();
     };
@@ -97,7 +108,7 @@
     const up = (ev) => {
       if (ev.pointerId !== pid) return;
       pid = null;
-      if ($("mode").value === "deadman") { place(0, 0); tick(); } // spring back to centre
+      if ($("mode").value === "deadman") { noteInput(ev.timeStamp); place(0, 0); tick(); } // spring back to centre
     };
     el.addEventListener("pointerup", up);
     el.addEventListener("pointercancel", up);
@@ -107,8 +118,8 @@
   function releaseHolds() { ui.holds = [0, 0, 0, 0, 0, 0]; }
   for (const b of document.querySelectorAll(".hold")) {
     const axis = +b.dataset.axis, sign = +b.dataset.sign;
-    b.addEventListener("pointerdown", (ev) => { b.setPointerCapture(ev.pointerId); ui.holds[axis] = sign; tick(); });
-    for (const t of ["pointerup", "pointercancel"]) b.addEventListener(t, () => { ui.holds[axis] = 0; tick(); });
+    b.addEventListener("pointerdown", (ev) => { b.setPointerCapture(ev.pointerId); noteInput(ev.timeStamp); ui.holds[axis] = sign; tick(); });
+    for (const t of ["pointerup", "pointercancel"]) b.addEventListener(t, (ev) => { noteInput(ev.timeStamp); ui.holds[axis] = 0; tick(); });
   }
   function zeroAll() {
     ui.keys.clear(); releaseHolds();
@@ -150,7 +161,10 @@
     const btn = (i) => { const b = g.buttons && g.buttons[i]; return b ? (typeof b === "object" ? +b.value || (b.pressed ? 1 : 0) : +b) : 0; };
     // standard mapping: stick y is +down; triggers 6/7 are analogue; D-pad 12-15
     const arm = $("armmode").checked;
-    ui.pad = [-ax(1), -ax(0), arm ? btn(5) - btn(4) : -ax(3), btn(7) - btn(6), arm ? -ax(3) : 0, -ax(2)];
+    const pad = [-ax(1), -ax(0), arm ? btn(5) - btn(4) : -ax(3), btn(7) - btn(6), arm ? -ax(3) : 0, -ax(2)];
+    // the pad's own time stamp of that reading starts the latency (an injected pad has none: now)
+    if (pad.some((x, i) => x !== ui.pad[i])) noteInput(typeof g.timestamp === "number" ? g.timestamp : NaN);
+    ui.pad = pad;
     // D-pad up/down steps the gain, on the press only
     const gains = $("gain");
     for (const [i, step] of [[12, 1], [13, -1]]) {
@@ -178,27 +192,36 @@
   function send(tw) {
     const ws = ui.teleop;
     if (!ws || ws.readyState !== WebSocket.OPEN) return false;
+    const now = performance.now();
     ui.seq += 1;
-    ui.pending.set(ui.seq, performance.now());
+    ui.pending.set(ui.seq, { seq: ui.seq, tInput: ui.inputAt === null ? now : ui.inputAt, tSend: now });
+    ui.inputAt = null;
     if (ui.pending.size > 200) ui.pending.delete(ui.pending.keys().next().value);
     ws.send(JSON.stringify({ twist: tw, frame: $("frame").value, seq: ui.seq }));
+    ui.lastSend = now; ui.lastSent = tw.join(",");
     return true;
   }
-  // Called by the timer and by every input event: an active command is re-sent each period
-  // (the server zeroes it after the deadman time otherwise); going idle sends one zero at once.
+  // Called by the timer and by every input event. A changed command goes out at once (at most
+  // every MIN_GAP_MS, the rest waits for the gap's end); an unchanged active one is re-sent at
+  // SEND_HZ (the server zeroes it after the deadman time otherwise); going idle sends one zero at once.
   function tick(fromTimer) {
     const tw = twist();
     const active = tw.some((x) => x !== 0);
-    // while streaming, input events leave the sending to the timer: the rate stays steady however
-    // fast the pointer moves; starting and stopping go out at once
-    if (active && !fromTimer && !ui.sentZero) return;
+    if (active && !ui.sentZero) {
+      const since = performance.now() - ui.lastSend, changed = tw.join(",") !== ui.lastSent;
+      if (!changed && (!fromTimer || since < 1000 / SEND_HZ - 2)) return;
+      if (changed && since < MIN_GAP_MS) {
+        if (!ui.gapTimer) ui.gapTimer = setTimeout(() => { ui.gapTimer = null; tick(); }, MIN_GAP_MS - since);
+        return;
+      }
+    }
     if (active && !ui.token) { say("Not holding control: press Claim control to drive.", "warn-text"); return; }
     if (active && ui.estop) { say("E-stop engaged: commands are ignored until it is released.", "bad-text"); return; }
     if (active && ui.diverged) say("The simulation diverged: commands have no effect until it is reset.", "bad-text");
     if (active) { if (send(tw)) ui.sentZero = false; }
     else if (!ui.sentZero) { if (send([0, 0, 0, 0, 0, 0]) || !ui.teleop) ui.sentZero = true; }
   }
-  setInterval(() => { pollGamepad(); tick(true); }, 1000 / SEND_HZ);
+  setInterval(() => { pollGamepad(); tick(true); }, 1000 / SEND_HZ / 2);
 
   // -- control lease ---------------------------------------------------------------------------
   function setLease(text, cls) { $("lease").textContent = "control: " + text; $("lease").className = "pill " + cls; }
@@ -253,8 +276,8 @@
     ws.onmessage = (ev) => {
       const m = JSON.parse(ev.data);
       if (m.type === "ack") {
-        const t0 = ui.pending.get(m.seq);
-        if (t0 !== undefined) { ui.latency = performance.now() - t0; ui.pending.delete(m.seq); }
+        const rec = ui.pending.get(m.seq);
+        if (rec !== undefined && m.received !== undefined) clockSample(rec, performance.now(), m);
         ui.maxSpeed = m.max_ee_speed; ui.maxRate = m.max_ee_rate;
         if (m.estop && m.twist.some((x) => x !== 0)) say("E-stop engaged: command ignored.", "bad-text");
         else if (m.clipped) say("Command clipped to the speed limits.", "warn-text");
@@ -313,6 +336,66 @@
     b.textContent = on ? "E-STOP ENGAGED: click to release" : "E-STOP (Space)";
   }
 
+  // -- end-to-end latency: input event -> the first rendered frame showing its effect ------------
+  // Legs: up (browser -> server received it), loop (-> a published state used it: server clock,
+  // exact), down (state -> this page's frame). The total is exact (this page's clock); up and
+  // down need the two clocks related: from the ack with the least delay, NTP-style.
+  function clockSample(rec, now, m) {
+    const rtt = now - rec.tSend - 1000 * (m.answered - m.received);
+    ui.clock.push({ rtt, offset: 1000 * m.received - (rec.tSend + rtt / 2) });
+    if (ui.clock.length > 64) ui.clock.shift();
+  }
+  function clockOffset() {
+    let best = null;
+    for (const c of ui.clock) if (best === null || c.rtt < best.rtt) best = c;
+    return best === null ? null : best.offset;
+  }
+  function stateSeen(s, now) { // called for each state message, before it is rendered
+    const seq = s.command_seq;
+    if (seq === null || s.command_wall === null) return null;
+    for (const k of ui.pending.keys()) if (k < seq) ui.pending.delete(k); // superseded: never shown as such
+    const rec = ui.pending.get(seq);
+    if (!rec || rec.loop !== undefined) return null;
+    rec.loop = 1000 * (s.wall - s.command_wall);
+    rec.cmdWall = 1000 * s.command_wall;
+    rec.tMsg = now;
+    return rec;
+  }
+  function framed(rec, tFrame) {
+    ui.pending.delete(rec.seq);
+    const offset = clockOffset();
+    if (offset === null) return;
+    const total = tFrame - rec.tInput;
+    const up = rec.cmdWall - offset - rec.tInput;
+    ui.samples.push({ at: tFrame, total, up, loop: rec.loop, down: total - up - rec.loop });
+  }
+  const pct = (xs, q) => {
+    if (!xs.length) return NaN;
+    const a = xs.slice().sort((x, y) => x - y);
+    return a[Math.min(a.length - 1, Math.floor(q * a.length))];
+  };
+  function latency() { // over the last LAT_WINDOW_MS: what the HUD shows (and the tests read)
+    const now = performance.now();
+    while (ui.samples.length && ui.samples[0].at < now - LAT_WINDOW_MS) ui.samples.shift();
+    const S = ui.samples, col = (k) => S.map((x) => x[k]);
+    return {
+      n: S.length, p50: pct(col("total"), 0.5), p95: pct(col("total"), 0.95),
+      up: pct(col("up"), 0.5), loop: pct(col("loop"), 0.5), down: pct(col("down"), 0.5),
+      up95: pct(col("up"), 0.95), loop95: pct(col("loop"), 0.95), down95: pct(col("down"), 0.95),
+    };
+  }
+  function showLatency() {
+    const L = latency(), el = $("h-lat"), legs = $("h-legs");
+    if (!L.n) {
+      el.textContent = "–"; el.className = ""; legs.textContent = ui.token ? "(drive to measure)" : "";
+      return;
+    }
+    el.textContent = `${fmt(L.p50, 0)} / ${fmt(L.p95, 0)} ms` + (L.p95 > LAT_ALARM_MS ? " ALARM" : L.p95 > LAT_WARN_MS ? " slow" : "");
+    el.className = L.p95 > LAT_ALARM_MS ? "bad-text" : L.p95 > LAT_WARN_MS ? "warn-text" : "";
+    legs.textContent = `up ${fmt(L.up, 0)} · sim ${fmt(L.loop, 0)} · down ${fmt(L.down, 0)}`;
+    legs.title = `p95: up ${fmt(L.up95, 0)}, sim ${fmt(L.loop95, 0)}, down ${fmt(L.down95, 0)} ms (${L.n} commands)`;
+  }
+
   // -- HUD from /api/state/ws ------------------------------------------------------------------
   const fmt = (x, d = 2) => (Number.isFinite(x) ? x.toFixed(d) : "–");
   const vec = (v, d = 2) => "[" + v.map((x) => fmt(x, d)).join(", ") + "]";
@@ -353,22 +436,36 @@
     for (let i = 0; i < 12; i++) $("h-t" + i).className = s.tau_saturated[i] ? "sat" : "";
     const L = s.loop;
     $("h-rate").textContent = `${fmt(L.rate, 0)}${L.target_rate ? "/" + fmt(L.target_rate, 0) : ""} Hz`;
-    $("h-lat").textContent = ui.latency === null ? "–" : fmt(ui.latency, 0) + " ms";
+    showLatency();
+    $("h-scale").textContent = fmt(100 * s.task_scale, 0) + " %";
+    $("h-scale").className = s.task_scale < 0.999 ? "warn-text" : "";
     $("h-current").textContent = vec(s.current) + " m/s";
     $("h-cmd").textContent = vec(s.command) + (s.command_clipped ? " clipped" : "");
+    $("h-limit").textContent = s.command_limit ? "limited: " + s.command_limit : "";
     if (s.estop !== ui.estop) showEstop(s.estop);
     ui.diverged = s.diverged;
+    ui.hold = s.hold_reason;
     const st = $("h-status");
-    st.textContent = s.diverged ? "DIVERGED: " + s.reason : s.estop ? "E-STOP engaged" : s.paused ? "paused" : "";
-    st.className = "message " + (s.diverged || s.estop ? "bad-text" : "");
+    const hold = s.hold_reason && !s.estop ? `HOLDING: ${s.hold_reason}. Move a stick to resume.` : "";
+    st.textContent = s.diverged ? "DIVERGED: " + s.reason + " (reset to recover)" : s.estop ? "E-STOP engaged"
+      : hold || (s.paused ? "paused" : "");
+    st.className = "message " + (s.diverged || s.estop || hold ? "bad-text alarm" : "");
   }
   let stateWs = null, backoff = 250;
   function openState() {
-    const ws = new WebSocket(`${location.origin.replace(/^http/, "ws")}/api/state/ws?rate=30`);
+    const ws = new WebSocket(`${location.origin.replace(/^http/, "ws")}/api/state/ws?rate=60`);
     stateWs = ws;
     const pill = $("link");
     ws.onopen = () => { pill.textContent = "state: live"; pill.className = "pill ok"; backoff = 250; };
-    ws.onmessage = (ev) => { window.uvmsLastState = JSON.parse(ev.data); render(window.uvmsLastState); };
+    ws.onmessage = (ev) => {
+      const now = performance.now();
+      const s = JSON.parse(ev.data);
+      window.uvmsLastState = s;
+      const rec = stateSeen(s, now);
+      render(s);
+      // the frame that paints this state: the latency's end
+      if (rec) requestAnimationFrame(() => framed(rec, performance.now()));
+    };
     ws.onclose = () => { // reconnect by itself, backing off to 5 s while the server is away
       pill.textContent = "state: reconnecting"; pill.className = "pill bad";
       setTimeout(openState, backoff); backoff = Math.min(5000, backoff * 2);
@@ -377,7 +474,26 @@
   }
 
   // -- start-up --------------------------------------------------------------------------------
+  // a first start compiles the kernels for a while: say so, with the server's own progress
+  async function waitForServer() {
+    for (;;) {
+      let h = null;
+      try { h = await api("GET", "/api/health"); } catch (_) { /* not up yet */ }
+      if (h && h.status !== "starting") { $("starting").classList.add("hidden"); return h; }
+      const box = $("starting");
+      box.classList.remove("hidden");
+      const p = h && h.startup;
+      $("starting-text").textContent = !p ? "waiting for the server…" : `${p.phase}` +
+        (p.kernels_compiled ? `: ${p.kernels_compiled} kernels compiled` : "") +
+        (p.kernel ? ` (now ${p.kernel.replace(/^uvms\./, "")})` : "") + `, ${Math.round(p.elapsed)} s` +
+        " (the first start after an install compiles them once, later starts take seconds)";
+      await new Promise((r) => setTimeout(r, 500));
+    }
+  }
   async function start() {
+    if (window.innerHeight < 700 || window.innerWidth < 980) document.querySelector("#controls details").open = false;
+    const h0 = await waitForServer();
+    if (h0.status === "failed") { say("The simulator failed to start: " + h0.startup.error, "bad-text"); }
     openState();
     try {
       const h = await api("GET", "/api/health");
@@ -402,6 +518,6 @@
     }
     pollLease();
   }
-  window.uvmsConsole = { ui, twist, tick }; // for debugging from the devtools console
+  window.uvmsConsole = { ui, twist, tick, latency }; // for the tests and the devtools console
   start();
 })();
