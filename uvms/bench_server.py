@@ -1,19 +1,23 @@
-"""``uvms bench --server``: the real-time server under a pilot and ten state subscribers.
+"""``uvms bench server``: the real-time server under a pilot and its state subscribers.
 
-For each control period (8 ms, the reference, and 2 ms) it starts ``uvms serve`` as a separate
-process on free loopback ports, connects one pilot streaming twists over the teleop WebSocket at
-60 Hz and ten subscribers of the state WebSocket at 60 Hz for ``duration`` seconds, and prints:
+For each case (control period 8 ms or 2 ms; 10 or 50 state subscribers at 60 Hz) it starts
+``uvms serve`` as a separate process on free loopback ports, connects one pilot streaming twists
+over the teleop WebSocket at 60 Hz and the subscribers of the state WebSocket for ``duration``
+seconds, and prints one line per case with the goal beside each figure:
 
-* the loop rate achieved over the whole run against its target, and the overruns;
-* the tick compute time p99 (the loop's own statistics, last 1024 ticks);
-* command-to-state latency p50/p99: from the moment the pilot sends a command (carrying a
+* command-to-state latency p50/p99/max: from the moment the pilot sends a command (carrying a
   sequence number) to the first state message, on each subscriber, computed with it
-  (``command_seq``);
-* the server's resident memory at the end.
+  (``command_seq``); split into its legs as the console's HUD does: pilot -> server (until the
+  server received it), server -> state (until a published state used it, on the server's own
+  clock: ``wall - command_wall``), state -> client (until the subscriber had it). The first and
+  last leg need the two clocks related: estimated from the acks' ``received``/``answered`` (the
+  round trip with the least delay, NTP-style); their sum is exact, as is the middle leg;
+* the loop rate achieved over the whole run against its target, and the overruns;
+* the tick compute time (the loop's own statistics, last 1024 ticks) and the server's RSS.
 
-Goals: rate within 1 % of target at 8 ms and 2 ms, latency p99 < 30 ms, RSS < 400 MB. The
-clients run in this process, the server in its own, both on this machine: on a small machine
-they compete for the same cores, which is the honest setting for a pilot's laptop.
+The clients run in this process, the server in its own, both on this machine: on a small machine
+they compete for the same cores, which is the honest setting for a pilot's laptop. The
+subscribers decode only the fields they need (msgspec), as a lean client would.
 """
 
 from __future__ import annotations
@@ -31,35 +35,53 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
-PERIODS = (0.008, 0.002)
-SUBSCRIBERS = 10
+# (control period [s], state subscribers, goal of the command-to-state p99 [ms])
+CASES = ((0.008, 10, 30.0), (0.008, 50, 50.0), (0.002, 10, 30.0), (0.002, 50, 50.0))
 PILOT_RATE = 60.0  # Hz
 STATE_RATE = 60.0  # Hz
 STARTUP = 180.0  # s: the first start may compile kernels
 GOAL_RATE_ERROR = 0.01
-GOAL_LATENCY_P99_MS = 30.0
 GOAL_RSS_MB = 400.0
 
 
-def _start_server(period: float, runs_dir: str) -> tuple[subprocess.Popen[str], str]:
-    """``uvms serve`` on free ports; returns (process, base URL) once it printed its address."""
+class _Seen(msgspec.Struct):
+    """The fields of a state message a subscriber needs (the rest is skipped undecoded)."""
+
+    command_seq: int | None = None
+    command_wall: float | None = None
+    wall: float = 0.0
+
+
+def _start_server(period: float, runs_dir: str, root: str | None = None) -> tuple[subprocess.Popen[str], str]:
+    """``uvms serve`` on free ports; returns (process, base URL) once the loop runs.
+
+    ``root``: run the server of another source tree (a before/after comparison), else this one.
+    """
     env = {**os.environ, "UVMS_CONTROL_PERIOD": str(period), "UVMS_RUNS_DIR": runs_dir, "PYTHONUNBUFFERED": "1"}
+    if root is not None:
+        env["PYTHONPATH"] = root
     cmd = [sys.executable, "-m", "uvms.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=root)
     assert proc.stdout is not None
     end = time.monotonic() + STARTUP
-    seen = []
+    seen: list[str] = []
+    base = ""
     while time.monotonic() < end:
         line = proc.stdout.readline()
         if not line and proc.poll() is not None:
             break
         seen.append(line)
         if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
+            base = m.group(1)
+        # the loop runs: "ready" (a server from before the background start: its scene's line)
+        old_style = "3D scene at" in line and not any("starting (" in x for x in seen)
+        if base and ("ready, the loop runs" in line or old_style):
             # keep reading its output, or a full pipe would block the server on its next log line
             threading.Thread(target=proc.stdout.read, daemon=True).start()
-            return proc, m.group(1)
+            return proc, base
     proc.kill()
     raise RuntimeError("uvms serve did not start:\n" + "".join(seen[-20:]))
 
@@ -72,24 +94,32 @@ def _rss_mb(pid: int) -> float:
     return math.nan
 
 
-async def _load(base: str, duration: float) -> dict[str, Any]:
-    """Drive the server: returns the latencies [ms] and the loop figures."""
+async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
+    """Drive the server: returns the latencies and their legs [ms] and the loop figures."""
     import httpx
     from websockets.asyncio.client import connect
 
     ws_base = base.replace("http://", "ws://")
+    decode = msgspec.json.Decoder(_Seen).decode
     async with httpx.AsyncClient(base_url=base, timeout=30.0) as http:
         token = (await http.post("/api/teleop/claim", json={"pilot": "bench"})).json()["token"]  # a fresh server: free
         sent: dict[int, float] = {}
-        latencies: list[float] = []
+        acks: list[tuple[float, float, float, float]] = []  # (sent, acked, received, answered)
+        received: dict[int, float] = {}  # seq -> when the server received it [server s]
+        used: dict[int, float] = {}  # seq -> server time of the first state that used it [server s]
+        samples: list[tuple[int, float]] = []  # (seq, when a subscriber had the first state with it)
         stop = asyncio.Event()
 
         async def pilot() -> None:
             async with connect(f"{ws_base}/api/teleop/ws?token={token}") as ws:
 
                 async def drain() -> None:
-                    async for _ in ws:  # the acks
-                        pass
+                    async for text in ws:  # the acks: they relate the two clocks
+                        now = time.perf_counter()
+                        ack = json.loads(text)
+                        if ack.get("type") == "ack" and ack.get("seq") in sent and "received" in ack:
+                            acks.append((sent[ack["seq"]], now, ack["received"], ack["answered"]))
+                            received[ack["seq"]] = ack["received"]
 
                 drainer = asyncio.create_task(drain())
                 seq, t0 = 0, time.perf_counter()
@@ -108,19 +138,22 @@ async def _load(base: str, duration: float) -> dict[str, Any]:
                 while not stop.is_set():
                     message = await ws.recv()
                     now = time.perf_counter()
-                    seq = json.loads(message)["command_seq"] or 0
+                    seen = decode(message)
+                    seq = seen.command_seq or 0
                     if last is None:  # commands sent before this subscriber was listening do not count
                         last = seq
                         continue
+                    if seq > last and seq not in used:
+                        used[seq] = seen.wall
                     # every command between the last one seen and this one is reflected for the first time
                     for s in range(last + 1, seq + 1):
                         if s in sent:
-                            latencies.append((now - sent[s]) * 1e3)
+                            samples.append((s, now))
                     last = max(last, seq)
 
         before = (await http.get("/api/state")).json()
         wall0 = time.perf_counter()
-        tasks = [asyncio.create_task(pilot())] + [asyncio.create_task(subscriber()) for _ in range(SUBSCRIBERS)]
+        tasks = [asyncio.create_task(pilot())] + [asyncio.create_task(subscriber()) for _ in range(subscribers)]
         await asyncio.sleep(duration)
         after = (await http.get("/api/state")).json()
         wall = time.perf_counter() - wall0
@@ -128,15 +161,41 @@ async def _load(base: str, duration: float) -> dict[str, Any]:
         await asyncio.wait(tasks, timeout=5.0)
         for task in tasks:
             task.cancel()
-    return {"before": before, "after": after, "wall": wall, "latencies": np.array(latencies), "commands": len(sent)}
+    return {
+        "before": before, "after": after, "wall": wall, "commands": len(sent), "sent": sent, "acks": acks,
+        "received": received, "used": used, "samples": samples,
+    }  # fmt: skip
 
 
-def _one(period: float, duration: float) -> list[str]:
+def _legs(r: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Total latency and its legs [ms] per sample; the clocks related by the least-delay ack."""
+    total = np.array([(now - r["sent"][s]) * 1e3 for s, now in r["samples"]])
+    out: dict[str, np.ndarray] = {"total": total}
+    if not r["acks"]:
+        return out
+    # offset = server clock - client clock, from the ack with the shortest round trip (NTP-style)
+    best = min(r["acks"], key=lambda a: (a[1] - a[0]) - (a[3] - a[2]))
+    t_sent, t_ack, s_recv, s_ans = best
+    offset = s_recv - (t_sent + ((t_ack - t_sent) - (s_ans - s_recv)) / 2)
+    rows = [
+        (s, now) for s, now in r["samples"] if s in r["received"] and s in r["used"]
+    ]  # commands a state used as such (a coalesced one never was)
+    out["pilot_server"] = np.array([(r["received"][s] - offset - r["sent"][s]) * 1e3 for s, _ in rows])
+    out["server_state"] = np.array([(r["used"][s] - r["received"][s]) * 1e3 for s, _ in rows])
+    out["state_client"] = np.array([(now - (r["used"][s] - offset)) * 1e3 for s, now in rows])
+    return out
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if a.size else math.nan
+
+
+def _one(period: float, subscribers: int, goal_ms: float, duration: float, root: str | None = None) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="uvms-bench-") as runs_dir:
-        proc, base = _start_server(period, runs_dir)
+        proc, base = _start_server(period, runs_dir, root)
         try:
             time.sleep(2.0)  # let the loop settle after start-up
-            r = asyncio.run(_load(base, duration))
+            r = asyncio.run(_load(base, duration, subscribers))
             rss = _rss_mb(proc.pid)
         finally:
             proc.terminate()
@@ -147,31 +206,44 @@ def _one(period: float, duration: float) -> list[str]:
     wall = after["wall"] - before["wall"]
     rate = (after["tick"] - before["tick"]) / wall
     overruns = after["loop"]["overruns"] - before["loop"]["overruns"]
-    late = after["loop"]["late"] - before["loop"]["late"]
-    lat = r["latencies"]
-    p50, p99 = np.percentile(lat, [50, 99]) if lat.size else (math.nan, math.nan)
     error = abs(rate - target) / target
+    legs = _legs(r)
+    lat = legs["total"]
     ms = period * 1e3
-    return [
-        f"server loop at {ms:g} ms: {rate:8.2f} Hz achieved vs {target:.0f} Hz target "
-        f"({100 * error:.2f} % off, goal <= {100 * GOAL_RATE_ERROR:.0f} %); {overruns} overruns, "
-        f"{late} late ticks caught up in {wall:.0f} s",
-        f"server tick time at {ms:g} ms: p50 {after['loop']['tick_p50_ms']:.3f} ms, "
-        f"p99 {after['loop']['tick_p99_ms']:.3f} ms, max {after['loop']['tick_max_ms']:.3f} ms (last 1024 ticks)",
-        f"command-to-state latency at {ms:g} ms: p50 {p50:.1f} ms, p99 {p99:.1f} ms "
-        f"(goal p99 < {GOAL_LATENCY_P99_MS:.0f} ms; {lat.size} samples, {r['commands']} commands, "
-        f"{SUBSCRIBERS} subscribers at {STATE_RATE:.0f} Hz)",
-        f"server RSS at {ms:g} ms: {rss:.0f} MB (goal < {GOAL_RSS_MB:.0f} MB)",
+    case = f"{ms:g} ms, {subscribers} subscribers"
+    ok = "ok" if _pct(lat, 99) <= goal_ms else "MISSED"
+    lines = [
+        f"server {case}: command-to-state p50 {_pct(lat, 50):.1f} ms, p99 {_pct(lat, 99):.1f} ms, "
+        f"max {float(lat.max()) if lat.size else math.nan:.1f} ms (goal p99 <= {goal_ms:.0f} ms: {ok}; "
+        f"{lat.size} samples, {r['commands']} commands at {PILOT_RATE:.0f} Hz, states at {STATE_RATE:.0f} Hz)",
     ]
+    if "pilot_server" in legs:
+        lines.append(
+            f"server {case}: legs p50/p99: pilot -> server {_pct(legs['pilot_server'], 50):.1f}/"
+            f"{_pct(legs['pilot_server'], 99):.1f} ms, server -> state {_pct(legs['server_state'], 50):.1f}/"
+            f"{_pct(legs['server_state'], 99):.1f} ms, state -> client {_pct(legs['state_client'], 50):.1f}/"
+            f"{_pct(legs['state_client'], 99):.1f} ms"
+        )
+    ok = "ok" if error <= GOAL_RATE_ERROR else "MISSED"
+    lines += [
+        f"server {case}: loop {rate:.2f} Hz vs {target:.0f} Hz ({100 * error:.2f} % off, goal <= "
+        f"{100 * GOAL_RATE_ERROR:.0f} %: {ok}), {overruns} overruns in {wall:.0f} s; tick p50 "
+        f"{after['loop']['tick_p50_ms']:.2f} ms, p99 {after['loop']['tick_p99_ms']:.2f} ms; RSS {rss:.0f} MB "
+        f"(goal < {GOAL_RSS_MB:.0f} MB)",
+    ]
+    return lines
 
 
-def bench_lines(duration: float = 30.0) -> list[str]:
-    """Run the server benchmark at each control period for ``duration`` seconds; the report lines."""
+def bench_lines(duration: float = 30.0, root: str | None = None) -> list[str]:
+    """Run the server benchmark for each case for ``duration`` seconds; the report lines.
+
+    ``root``: the source tree of the server to measure (default: this one).
+    """
     lines = []
-    for period in PERIODS:
-        lines.extend(_one(period, duration))
+    for period, subscribers, goal in CASES:
+        lines.extend(_one(period, subscribers, goal, duration, root))
     return lines
 
 
 if __name__ == "__main__":
-    print("\n".join(bench_lines(float(sys.argv[1]) if len(sys.argv) > 1 else 30.0)))
+    print("\n".join(bench_lines(float(sys.argv[1]) if len(sys.argv) > 1 else 30.0, *sys.argv[2:3])))
