@@ -393,13 +393,14 @@ class Simulation:
         """One period of the e-stop / watchdog hold: brake the plant to rest, then hold it there.
 
         At the first period of a hold the reference is set to the measured state (xi_d = xi,
-        the vehicle's zeta_d = its measured twist, the joints' zero), whatever it was: a controlled stop starts from what the plant does, not from
-        a reference it may have left. zeta_d then decays to zero with the time constant
-        ``BRAKE_TIME``, no faster than the reference's acceleration bounds, and the SMC tracks that
-        stop; the vehicle reference is kept within ``BRAKE_LEASH`` of the vehicle, so a stop the
-        thrusters cannot follow leaves no gap to come back over. xi_d comes to rest and is held
-        against the current. The commanded pose follows the measured end effector, so the pilot takes over
-        from where it stands; the event-based vehicle motion is suspended.
+        the vehicle's zeta_d = its measured twist, the joints' zero), whatever it was: a controlled
+        stop starts from what the plant does, not from a reference it may have left. zeta_d then
+        decays to zero with the time constant ``BRAKE_TIME``, no faster than the reference's
+        acceleration bounds, and the SMC tracks that stop; the vehicle reference is kept within
+        ``BRAKE_LEASH`` of the vehicle, so a stop the thrusters cannot follow leaves no gap to come
+        back over. xi_d comes to rest and is held against the current. The commanded pose follows
+        the measured end effector, so the pilot takes over from where it stands; the event-based
+        vehicle motion is suspended.
         """
         st, m, cfg = self._state, self.model, self.config
         dt = cfg.dt

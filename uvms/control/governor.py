@@ -45,9 +45,16 @@ REASONS = (
 REACH, PSI, SINGULARITY, TRACKING = 1, 2, 4, 8
 
 
+def _words(flags: int) -> str:
+    return "; ".join(REASONS[k + 1] for k in range(4) if flags & (1 << k))
+
+
+_TEXT = tuple(_words(flags) for flags in range(16))  # built once: the loop asks every period
+
+
 def reasons(flags: int) -> str:
     """The governor's flags in words, '; '-joined ('' when nothing was limited)."""
-    return "; ".join(REASONS[k + 1] for k in range(4) if flags & (1 << k))
+    return _TEXT[flags]
 
 
 @njit(cache=True)

@@ -130,11 +130,10 @@ def parse(f: Fields, base_dir: Path, scenario: Scenario) -> Any:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise f.fail("seed", f"expected an integer >= 0, got {seed!r}")
         kc = scenario.config.kinematic
-        return random_twists(
-            seed, f.number("duration", minimum=0.0, strict_min=True),
-            tuple(f.vector("segment_seconds", 2, [0.5, 6.0], minimum=0.05)),  # type: ignore[arg-type]
-            kc.max_ee_speed * f.number("overdrive", 1.3, minimum=0.0), kc.max_ee_rate * f.number("overdrive", 1.3),
-        )  # fmt: skip
+        lo, hi = f.vector("segment_seconds", 2, [0.5, 6.0], minimum=0.05)
+        overdrive = f.number("overdrive", 1.3, minimum=0.0)
+        duration = f.number("duration", minimum=0.0, strict_min=True)
+        return random_twists(seed, duration, (lo, hi), kc.max_ee_speed * overdrive, kc.max_ee_rate * overdrive)
     if kind == "waypoints":
         f.reject_unknown({"kind", "position_csv", "orientation_csv", "max_speed", "max_rate_deg", "pose_gain"})
         P = read_waypoints(_path(f, "position_csv", base_dir), POSITION_COLUMNS)

@@ -74,9 +74,12 @@ WHY = {
     ),
     "printed-4.3-total": ("The kinematic control exactly as printed, for comparison with thesis-4.3-total."),
     "ours-4.3.1-shaped": (
-        "The zeta_d filter of eq. 3.50 alone does not keep tracking under the 4000 limit. Shaping the "
-        "reference to what the thrusters can give (acceleration_limit on nu_d) is in the library; a "
-        "tuned variant that beats the thesis here is still to be found."
+        "Not a win. The waypoint path asks the end effector for 1.2 m/s two seconds after rest, 2.6 m in "
+        "4 s; a 10 t vehicle on 4000 N (0.39 m/s^2 at most) cannot carry it there, and the pilot-grade loop "
+        "will not let the arm outrun the vehicle: the governor slows the command, the vehicle follows "
+        "within its thrust, and the autopilot (pose_gain) brings the command back onto the path, which it "
+        "tracks within a few cm from about t = 22 s. The thesis' loop keeps the error below 10 cm longer "
+        "by saturating every axis; ours never saturates into a runaway."
     ),
 }
 
@@ -119,6 +122,14 @@ def observations(name: str, a: dict[str, np.ndarray], m: dict[str, Any]) -> str:
             f"vehicle position error max {m.get('vehicle_position_error_max_m', 0.0) * 100:.1f} cm; "
             "over the last 5 s the "
             f"mean offset is [{mean[0] * 100:.1f}, {mean[1] * 100:.1f}, {mean[2] * 100:.1f}] cm (x, y, z); " + common
+        )
+    if name.startswith("pilot-"):
+        back = m.get("time_back_in_ws_s")
+        return (
+            f"standing error at the end {m['ee_standing_error_m'] * 100:.2f} cm; back inside W_s "
+            + ("never" if back is None else f"{back:.1f} s after the release")
+            + f"; command limited {m['command_limited_fraction'] * 100:.0f} % of the time, {m['holds']} holds, "
+            f"{m['joint_limit_violations']} joint-limit violations; " + common
         )
     if name.endswith(("4.3.1-tau-limited", "4.3.1-shaped")):
         e = a["ee_position_error"]
@@ -166,6 +177,26 @@ def build(out: Path, runs_dir: Path, jobs: int | None = None) -> Path:
         why = WHY.get(name, _variant_note(name))
         cells = (thesis, observations(name, a, m), why)
         lines.append(f"| `{name}` | " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    pilots = [name for name in shipped if name.startswith("pilot-")]
+    lines += [
+        "",
+        "## The pilot's course",
+        "",
+        "Flown by the pilot-grade loop with the settings the server and the console use (the thesis' wrong "
+        "estimates, the 0.4/0.1 m/s current, |tau_i| <= 4000). Bounds: position error <= 10 cm at every "
+        "instant, standing error < 1 cm, back inside W_s within 20 s of the release.",
+        "",
+        "| course | max error | standing error | back in W_s after release | command limited | holds |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name in pilots:
+        m = results[name]["metrics"]
+        back = m.get("time_back_in_ws_s")
+        lines.append(
+            f"| `{name}` | {m['ee_position_error_max_m'] * 100:.1f} cm | {m['ee_standing_error_m'] * 100:.2f} cm | "
+            + ("never" if back is None else f"{back:.1f} s")
+            + f" | {m['command_limited_fraction'] * 100:.0f} % | {m['holds']} |"
+        )
     lines += [
         "",
         "## Speed",

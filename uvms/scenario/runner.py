@@ -265,19 +265,24 @@ def metrics(
 
 
 def _time_back_in_ws(a: dict[str, np.ndarray], ws: Workspace) -> float | None:
-    """Seconds from the last non-zero command to the measured end effector inside W_s for good."""
+    """Seconds from the last non-zero command to the measured end effector inside W_s for good.
+
+    0 without any command; None when the run ends with a command or outside W_s.
+    """
     moving = np.flatnonzero(np.any(a["command"] != 0.0, axis=1))
-    start = int(moving[-1]) + 1 if moving.size else 0
     if not moving.size:
         return 0.0
+    start = int(moving[-1]) + 1  # the first period of the release
+    if start >= len(a["t"]):
+        return None
     # the measured end effector in F_b: R_0b^T (p_0e - p_0b)
     R_0b = Rotation.from_quat(a["xi"][start:, 3:7], scalar_first=True).as_matrix()
     p_be = np.einsum("nji,nj->ni", R_0b, a["ee_position"][start:] - a["xi"][start:, 0:3])
-    outside = np.flatnonzero(~ws.contains_many(p_be)) if len(p_be) else np.array([], dtype=int)
+    outside = np.flatnonzero(~ws.contains_many(p_be))
     if outside.size and outside[-1] == len(p_be) - 1:
         return None
-    back = 0 if not outside.size else int(outside[-1]) + 1
-    return float(a["t"][start + back] - a["t"][start - 1]) if start > 0 else float(a["t"][back])
+    back = int(outside[-1]) + 1 if outside.size else 0
+    return float(a["t"][start + back] - a["t"][start - 1])
 
 
 def _columns() -> list[str]:
