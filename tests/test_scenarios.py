@@ -69,11 +69,15 @@ def test_outputs_are_written(tmp_path):
 
 def test_divergence_ends_the_run_cleanly_with_what_was_recorded(tmp_path):
     # an absurd damping gain makes the sampled loop unstable: the plant blows up within a few periods
-    wild = {"control": {"smc": {"Kd": [2e5] * 12, "tau_limit": 0}}, "duration": 3.0}
+    # (the thesis' loop: the pilot-grade loop's watchdog holds before anything blows up, see below)
+    wild = {"control": {"preset": "thesis", "smc": {"Kd": [2e5] * 12, "tau_limit": 0}}, "duration": 3.0}
     result = run_scenario(load_scenario("hotstab-cross-current", wild), out_dir=tmp_path, plots=False)
     assert result.diverged and "t = " in result.metrics["reason"]
     n = len(result.arrays["t"])
     assert 0 < n < 375
+    wild["control"].pop("preset")
+    held = run_scenario(load_scenario("hotstab-cross-current", wild), plots=False)
+    assert not held.diverged and held.metrics["holds"] >= 1
     assert np.all(np.isfinite(result.arrays["xi"]))
     assert json.loads((tmp_path / "metrics.json").read_text())["diverged"] is True
 
@@ -109,7 +113,7 @@ GOOD = 'duration = 1.0\n[input]\nkind = "waypoints"\nposition_csv = "ee_waypoint
         ("duration = 1.0\n", "input: missing table"),
         (
             'duration = 1.0\n[input]\nkind = "teleport"\n',
-            "input.kind: expected one of waypoints, twist_segments, configuration",
+            "input.kind: expected one of waypoints, twist_segments, random_twists, configuration",
         ),
         (
             'duration = 1.0\n[input]\nkind = "waypoints"\nposition_csv = "nope.csv"\n',

@@ -327,7 +327,7 @@ class Simulation:
         vehicle.limit_thrust(st.events.nu_d, events.nu_d, self._M_v, self._F_accel, dt)
         weights = kinematic.update_weights(st.weights, st.xi_d[7:13], m.q_min, m.q_max, self._decay)
         k_v = (
-            kinematic.arm_dexterity(kinematic.arm_singular(J)[0], kc.singularity_threshold)
+            kinematic.arm_dexterity(kinematic.arm_sigma_min(J), kc.singularity_threshold)
             if kc.singularity_threshold
             else 1.0
         )
@@ -359,7 +359,7 @@ class Simulation:
             zeta_d = zeta_cmd + np.exp(-dt / T) * (st.zeta_d - zeta_cmd)
         else:
             # the reference's own rate over the period: a deterministic signal, not a measurement
-            zeta_d = np.clip(zeta_cmd, st.zeta_d - self._zeta_step, st.zeta_d + self._zeta_step)
+            zeta_d = np.minimum(np.maximum(zeta_cmd, st.zeta_d - self._zeta_step), st.zeta_d + self._zeta_step)
             zeta_d_dot = (zeta_d - st.zeta_d) / dt
         xi_d_next = kinematic.integrate_reference(st.xi_d, zeta_d, dt)
         kinematic.clamp_joints(xi_d_next, zeta_d, self._q_lo, self._q_hi)

@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from uvms.control.kinematic import arm_singular, pose_error
+from uvms.control.kinematic import arm_sigma_min, arm_singular, pose_error
 
 REASONS = (
     "",
@@ -100,8 +100,8 @@ def govern(
     flags = 0
     Vs = V.copy()
     s0, s1 = limits[9], limits[10]
-    sigma, u_min = arm_singular(J) if s1 > s0 else (np.inf, np.zeros(6))
-    if sigma < s1:
+    if s1 > s0 and arm_sigma_min(J) < s1:
+        sigma, u_min = arm_singular(J)
         c = u_min @ (V - V_vehicle)
         k = max(0.0, min(1.0, (sigma - s0) / (s1 - s0)))
         if c != 0.0:

@@ -91,6 +91,13 @@ def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
     return np.sqrt(max(lam[0], 0.0)), U[:, 0].copy()
 
 
+@njit(cache=True)
+def arm_sigma_min(J: np.ndarray) -> float:
+    """The smallest singular value of the arm's Jacobian J[:, 6:12] alone (cheaper than :func:`arm_singular`)."""
+    Ja = np.ascontiguousarray(J[:, 6:12])
+    return np.sqrt(max(np.linalg.eigvalsh(Ja @ Ja.T)[0], 0.0))
+
+
 def arm_dexterity(sigma_min: float, sigma_arm: float) -> float:
     """Factor in (0, 1] for the vehicle weights: (sigma_min(J_arm) / sigma_arm)^2, capped at 1.
 
