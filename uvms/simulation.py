@@ -359,7 +359,7 @@ class Simulation:
             zeta_d = zeta_cmd + np.exp(-dt / T) * (st.zeta_d - zeta_cmd)
         else:
             # the reference's own rate over the period: a deterministic signal, not a measurement
-            zeta_d = np.minimum(np.maximum(zeta_cmd, st.zeta_d - self._zeta_step), st.zeta_d + self._zeta_step)
+            zeta_d = kinematic.slew(zeta_cmd, st.zeta_d, self._zeta_step)
             zeta_d_dot = (zeta_d - st.zeta_d) / dt
         xi_d_next = kinematic.integrate_reference(st.xi_d, zeta_d, dt)
         kinematic.clamp_joints(xi_d_next, zeta_d, self._q_lo, self._q_hi)
@@ -410,9 +410,8 @@ class Simulation:
             zeta_d0 = np.concatenate([st.zeta[0:6], np.zeros(6)])
             st = LoopState(**{**st.__dict__, "xi_d": st.xi.copy(), "zeta_d": zeta_d0, "holding": True})
         # exponential decay, no faster than the reference's acceleration bound (what the plant can do)
-        step = np.clip(st.zeta_d * (1.0 - math.exp(-dt / BRAKE_TIME)), -self._zeta_step, self._zeta_step)
-        zeta_d = st.zeta_d - step
-        zeta_d_dot = -step / dt
+        zeta_d = kinematic.slew(st.zeta_d * math.exp(-dt / BRAKE_TIME), st.zeta_d, self._zeta_step)
+        zeta_d_dot = (zeta_d - st.zeta_d) / dt
         held = LoopState(**{**st.__dict__, "zeta_d": zeta_d, "zeta_d_dot": zeta_d_dot})
         if cfg.kinematic_only:
             tau, saturated, xi_next, zeta_next, stop, z = (

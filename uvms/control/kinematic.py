@@ -201,6 +201,15 @@ def resolve(
 
 
 @njit(cache=True)
+def slew(target: np.ndarray, prev: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``target`` clipped to [prev - step, prev + step] element by element: a rate bound per period."""
+    out = np.empty_like(target)
+    for k in range(target.size):
+        out[k] = min(max(target[k], prev[k] - step[k]), prev[k] + step[k])
+    return out
+
+
+@njit(cache=True)
 def se3_step(pq: np.ndarray, V: np.ndarray, dt: float, out: np.ndarray) -> None:
     """Move a pose pq = [p (3), Q (4)] with constant body twist V = [v; w] for dt, exactly, into ``out``.
 
