@@ -284,3 +284,42 @@ def test_the_thesis_preset_switches_every_addition_off(thesis):
     assert np.isinf(kc.vehicle_leash).all() and np.isinf(thesis.vehicle.acceleration_limit).all()
     assert set(THESIS) == {"smc", "kinematic", "vehicle_events", "watchdog"}
     assert np.isinf(watchdog.bounds(thesis.watchdog)).all()
+
+
+def test_governor_takes_off_what_cannot_be_followed_and_says_which(model, pilot):
+    sim = uvms.Simulation(model, pilot)
+    g_be = model.ee_pose_in_vehicle(model.xi0)
+    J = model.ee_jacobian(model.xi0)
+    lim = sim._governor_limits.copy()
+    pq = np.concatenate([np.zeros(3), uvms.quaternion.from_rotation(g_be[0:3, 0:3])])
+    g_0e = np.eye(4)
+    g_0e[0:3, 0:3] = g_be[0:3, 0:3]  # the measured pose: at the command
+    center = sim.workspace.center
+    u = (g_be[0:3, 3] - center) / np.linalg.norm(g_be[0:3, 3] - center)
+    V = np.concatenate([g_be[0:3, 0:3].T @ (0.5 * u), np.zeros(3)])  # straight away from O_s
+    out = np.empty(6)
+
+    def govern(V, depth=0.0, nu=None, pq=pq, g_0e=g_0e):
+        nu = np.zeros(6) if nu is None else nu
+        flags = governor.govern(V, np.eye(3), g_be, center, depth, nu, pq, g_0e, J, lim, out)
+        return out.copy(), flags
+
+    free, flags = govern(V)
+    assert flags == 0 and np.allclose(free, V)
+    # reach: past reach_margin outside W_s nothing may move away from O_s faster than the vehicle
+    held, flags = govern(V, depth=pilot.kinematic.reach_margin)
+    assert flags == governor.REACH and (g_be[0:3, 0:3] @ held[0:3]) @ u <= 1e-12
+    nu = np.concatenate([0.2 * u, np.zeros(3)])  # the vehicle following at 0.2 m/s
+    moving, _ = govern(V, depth=pilot.kinematic.reach_margin, nu=nu)
+    assert (g_be[0:3, 0:3] @ moving[0:3]) @ u == pytest.approx(0.2)
+    # tracking: a lag past the band's top stops everything but what closes it
+    lagging = np.eye(4)
+    lagging[0:3, 0:3] = g_be[0:3, 0:3]
+    lagging[0:3, 3] = [0.0, 0.0, 0.1]  # measured 10 cm above the command
+    stopped, flags = govern(np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.3]), g_0e=lagging)
+    assert flags == governor.TRACKING and np.allclose(stopped[0:3], 0.0)
+    assert np.allclose(stopped[3:6], [0.0, 0.0, 0.3])  # no lag in attitude: the rotation goes on
+    closing = g_be[0:3, 0:3].T @ np.array([0.0, 0.0, 0.2])  # upwards, towards the measured pose
+    kept, _ = govern(np.concatenate([closing, np.zeros(3)]), g_0e=lagging)
+    assert np.allclose(kept[0:3], closing)
+    assert governor.reasons(governor.REACH | governor.TRACKING).count(";") == 1

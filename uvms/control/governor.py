@@ -136,29 +136,24 @@ def govern(
         if rate > allowed:
             w_b -= sgn * (rate - allowed) / (g @ g) * g
             flags |= 2
-    # tracking: the part of the commanded world velocity that increases the lag
-    lo, hi = limits[5], limits[6]
+    # tracking: the commanded world velocity waits for the lag to close
     R_0e = R_0b @ R_be
-    v_0 = R_0b @ v_b
-    w_0 = R_0b @ w_b
-    n_e = math.sqrt(e_pos[0] ** 2 + e_pos[1] ** 2 + e_pos[2] ** 2)
-    if n_e > lo and hi > lo:
-        # everything but the part that closes the gap is scaled by k
-        u = e_pos / n_e
-        along = v_0 @ u
-        k = max(0.0, min(1.0, (hi - n_e) / (hi - lo)))
-        closing = min(along, 0.0) * u
-        v_0 = closing + k * (v_0 - closing)
+    v_0, lag_v = _wait(R_0b @ v_b, e_pos, limits[5], limits[6])
+    w_0, lag_w = _wait(R_0b @ w_b, e_rot, limits[7], limits[8])
+    if lag_v or lag_w:
         flags |= 8
-    lo, hi = limits[7], limits[8]
-    n_r = math.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
-    if n_r > lo and hi > lo:
-        u = e_rot / n_r
-        along = w_0 @ u
-        k = max(0.0, min(1.0, (hi - n_r) / (hi - lo)))
-        closing = min(along, 0.0) * u
-        w_0 = closing + k * (w_0 - closing)
-        flags |= 4
     out[0:3] = R_0e.T @ v_0
     out[3:6] = R_0e.T @ w_0
     return flags
+
+
+@njit(cache=True)
+def _wait(x: np.ndarray, e: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, bool]:
+    """The velocity x (3,) with all but its part that closes the gap e (3,) scaled from 1 at |e| = lo to 0 at hi."""
+    n = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+    if not (n > lo and hi > lo):
+        return x, False
+    u = e / n
+    k = max(0.0, min(1.0, (hi - n) / (hi - lo)))
+    closing = min(x @ u, 0.0) * u
+    return closing + k * (x - closing), True
