@@ -155,5 +155,6 @@ def _wait(x: np.ndarray, e: np.ndarray, lo: float, hi: float) -> tuple[np.ndarra
         return x, False
     u = e / n
     k = max(0.0, min(1.0, (hi - n) / (hi - lo)))
-    closing = min(x @ u, 0.0) * u
+    along = x[0] * u[0] + x[1] * u[1] + x[2] * u[2]
+    closing = min(along, 0.0) * u
     return closing + k * (x - closing), True
