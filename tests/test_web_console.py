@@ -123,9 +123,8 @@ def test_console_loads_without_errors_and_fits_720p(console_with_scene: tuple[An
     page, errors = console_with_scene
     assert page.title() == "uvms pilot console"
     page.wait_for_function("document.getElementById('scene').src.includes(':')", timeout=WAIT * 1000)
-    scene_url = page.evaluate("document.getElementById('scene').src")
-    frame = _wait_for("the scene's frame", lambda: next((f for f in page.frames if f.url == scene_url), None))
-    frame.wait_for_selector("canvas", timeout=WAIT * 1000)  # the screenshot shows the scene
+    # Playwright follows the iframe through its navigation (its Frame object may come late)
+    page.frame_locator("#scene").locator("canvas").first.wait_for(timeout=WAIT * 1000)  # the screenshot shows it
     page.wait_for_function("document.getElementById('h-depth').textContent.endsWith(' m')", timeout=WAIT * 1000)
     size = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.scrollHeight]")
     assert size[0] <= 1280 and size[1] <= 720, "the console scrolls at 1280x720"
