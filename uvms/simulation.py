@@ -431,7 +431,7 @@ class Simulation:
         g_be, g_0e = np.empty((4, 4)), np.empty((4, 4))
         chain.ee_poses(m.dh, xi_next, g_be, g_0e)
         weights = kinematic.update_weights(st.weights, xi_d[7:13], m.q_min, m.q_max, self._decay)
-        events = vehicle.EventState(linear_case=vehicle.HOLD, angular_case=vehicle.HOLD_ANGULAR)
+        events = vehicle.EventState.held()
         self._state = LoopState(
             **{**held.__dict__, "t": st.t + dt, "xi": xi_next, "zeta": zeta_next, "xi_d": xi_d, "tau": tau, "z": z,
                "weights": weights, "events": events, "pq_cmd": _pq(g_0e), "limit_flags": 0}

@@ -83,6 +83,11 @@ class EventState:
     angular_case: int = 1
     nu_d: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
+    @classmethod
+    def held(cls) -> EventState:
+        """The algorithms suspended by an e-stop or a watchdog hold (the vehicle's stop is the loop's)."""
+        return cls(linear_case=HOLD, angular_case=HOLD_ANGULAR)
+
     @property
     def linear_mode(self) -> Mode:
         """Algorithm 1's mode: still, following or returning."""
@@ -144,7 +149,6 @@ def command(
     V_e: np.ndarray,
     rpy: np.ndarray,
     dt: float,
-    hold: bool = False,
 ) -> EventState:
     """Run Algorithms 1 and 2, levelling (3.65), saturation (3.66) and the reference model (3.67).
 
@@ -156,16 +160,10 @@ def command(
         V_e: commanded end-effector body twist (tool frame), (6,).
         rpy: the vehicle's roll, pitch, yaw [rad], (3,).
         dt: control period [s].
-        hold: suspend the algorithms (an e-stop): nu_s = 0, so nu_d decays to rest.
 
     Returns:
         The new state; its ``nu_d`` (6,) is the vehicle velocity reference for this period.
     """
-    if hold:
-        decayed = state.nu_d * np.exp(-dt / cfg.reference_filter_time_constants)
-        step = cfg.acceleration_limit * dt
-        nu_d = np.clip(decayed, state.nu_d - step, state.nu_d + step)
-        return EventState(False, False, HOLD, HOLD_ANGULAR, nu_d)
     inside = ws.contains(g_be[0:3, 3])
     flags = np.array([state.return_to_wi, state.return_to_psi_i])
     nu_d = np.empty(6)
