@@ -30,7 +30,7 @@ from numba import njit
 
 from uvms.dynamics import bodies
 from uvms.dynamics import current as water
-from uvms.dynamics.total import _solve_spd
+from uvms.dynamics.total import solve_spd_into
 from uvms.errors import SimulationDiverged
 
 if TYPE_CHECKING:
@@ -41,13 +41,13 @@ MAX_SUBSTEPS = 10_000
 
 
 @njit(cache=True)
-def _derivative(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, s, flow, M, b, xi_dot, zeta_dot):
+def _derivative(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, s, flow, M, b, buf, L, y, xi_dot, zeta_dot):
     _xi_dot(xi, zeta, xi_dot)
     water.flow(uniform, profile, s, xi[2], xi_dot[2], flow)
-    w_max = bodies.bias(dh, body, MA, env, xi, zeta, flow, MRB, True, M, b)
+    w_max = bodies.bias_into(dh, body, MA, env, xi, zeta, flow, MRB, True, M, b, buf)
     for r in range(zeta.shape[0]):
         b[r] = tau[r] - b[r]
-    _solve_spd(M, b, zeta_dot)
+    solve_spd_into(M, b, zeta_dot, L, y)
     return w_max
 
 
@@ -91,12 +91,18 @@ def rk4(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, lam_lin, la
     xs = np.empty(nq)
     zs = np.empty(nv)
     fl = np.empty((3, 3))
+    # every stage's scratch, allocated once per step
+    buf = bodies.buffers(dh.shape[0] + 1, nv)
+    L = np.empty((nv, nv))
+    y = np.empty(nv)
     xi_out[:] = xi
     zeta_out[:] = zeta
     t = 0.0
     n = 0
     while dt - t > 1e-12 * dt:
-        w_max = _derivative(dh, body, MA, env, MRB, xi_out, zeta_out, tau, uniform, profile, t, fl, M, b, kx[0], kz[0])
+        w_max = _derivative(
+            dh, body, MA, env, MRB, xi_out, zeta_out, tau, uniform, profile, t, fl, M, b, buf, L, y, kx[0], kz[0]
+        )
         h_max = STIFFNESS_MARGIN / max(lam_lin + 2.0 * lam_quad * w_max, 1e-9)
         h = (dt - t) / max(1.0, np.ceil((dt - t) / h_max - 1e-9))
         for s in range(1, 4):
@@ -105,7 +111,8 @@ def rk4(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, lam_lin, la
                 xs[k] = xi_out[k] + c * h * kx[s - 1, k]
             for k in range(nv):
                 zs[k] = zeta_out[k] + c * h * kz[s - 1, k]
-            _derivative(dh, body, MA, env, MRB, xs, zs, tau, uniform, profile, t + c * h, fl, M, b, kx[s], kz[s])
+            ts = t + c * h
+            _derivative(dh, body, MA, env, MRB, xs, zs, tau, uniform, profile, ts, fl, M, b, buf, L, y, kx[s], kz[s])
         for k in range(nq):
             xi_out[k] += h / 6.0 * (kx[0, k] + 2.0 * kx[1, k] + 2.0 * kx[2, k] + kx[3, k])
         for k in range(nv):

@@ -30,7 +30,6 @@ bit for bit.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -39,12 +38,13 @@ import numpy as np
 
 from uvms import kinematics
 from uvms.actuation import ThrusterSet, allocate
-from uvms.control import governor, redundancy, reference, smc, vehicle, watchdog
+from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
 from uvms.dynamics.current import Water, WaterState
 from uvms.errors import CommandError, ConfigError
 from uvms.geometry.quaternion import from_rotation, rotation_matrix, to_rpy
+from uvms.geometry.se3 import homogeneous
 from uvms.integrator import integrate
 from uvms.kinematics import dh
 from uvms.model import Model, load_model
@@ -244,6 +244,13 @@ class Simulation:
         self._zeta_step = config.dt * np.concatenate(
             [2.0 * vc.acceleration_limit, np.full(self.model.n_joints, self._q_accel)]
         )
+        T = kc.zeta_filter_time_constants
+        self._shaping = np.stack([self._zeta_step, T, np.exp(-config.dt / T)])
+        leash_on = not config.kinematic_only
+        self._period_limits = np.array([
+            config.dt, kc.damping_threshold, kc.damping_max, self._q_rate, self._q_accel, self._decay,
+            kc.vehicle_leash[0], kc.vehicle_leash[1], kc.filter_zeta_d, leash_on,
+        ], dtype=float)  # fmt: skip
         self._watchdog_limits = watchdog.bounds(config.watchdog)
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
@@ -382,48 +389,20 @@ class Simulation:
         reference.clik(pq_cmd, st.poses.g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
         events = vehicle.command(st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt)
         vehicle.limit_thrust(st.events.nu_d, events.nu_d, self._M_v, self._F_accel, dt)
-        weights = redundancy.update_weights(st.weights, st.xi_d[7:], m.q_min, m.q_max, self._decay)
         k_v = (
             redundancy.arm_dexterity(redundancy.arm_sigma_min(J), kc.singularity_threshold)
             if kc.singularity_threshold
             else 1.0
         )
-        w = np.concatenate([self._w_vehicle * k_v, weights.w_joint])
-        J_pinv, _ = redundancy.weighted_pinv(J, w, kc.damping_threshold, kc.damping_max)
-        lo, hi = np.empty(m.nv), np.empty(m.nv)
-        redundancy.rate_bounds(
-            st.xi_d[7:], self._q_lo, self._q_hi, cfg.vehicle.velocity_limit, self._q_rate, self._q_accel, lo, hi
-        )
-        zeta_cmd, task_scale, k = redundancy.resolve(J, J_pinv, V_ref, events.nu_d, lo, hi)
-        for _ in range(JOINT_LOCKS):
-            # a joint that holds the whole task back is locked and the task re-solved without it
-            # (saturation in the null space): the others, and the vehicle, take over its share
-            if task_scale >= 1.0 or k < 6:
-                break
-            w_locked = w.copy()
-            w_locked[k] = LOCKED_WEIGHT
-            # what is left of the locked joint's motion (~1/LOCKED_WEIGHT) is the reference clamp's
-            lo_l, hi_l = lo.copy(), hi.copy()
-            lo_l[k], hi_l[k] = -np.inf, np.inf
-            J_pinv_l, _ = redundancy.weighted_pinv(J, w_locked, kc.damping_threshold, kc.damping_max)
-            zeta_l, scale_l, k_l = redundancy.resolve(J, J_pinv_l, V_ref, events.nu_d, lo_l, hi_l)
-            if scale_l <= task_scale:
-                break
-            zeta_cmd, task_scale, k, w, lo, hi = zeta_l, scale_l, k_l, w_locked, lo_l, hi_l
-        if kc.filter_zeta_d:
-            T = kc.zeta_filter_time_constants
-            zeta_d_dot = (zeta_cmd - st.zeta_d) / T
-            zeta_d = zeta_cmd + np.exp(-dt / T) * (st.zeta_d - zeta_cmd)
-        else:
-            # the reference's own rate over the period: a deterministic signal, not a measurement
-            zeta_d = reference.slew(zeta_cmd, st.zeta_d, self._zeta_step)
-            zeta_d_dot = (zeta_d - st.zeta_d) / dt
-        xi_d_next = reference.integrate_reference(st.xi_d, zeta_d, dt)
-        reference.clamp_joints(xi_d_next, zeta_d, self._q_lo, self._q_hi)
-        if not cfg.kinematic_only:
-            reference.leash(xi_d_next, st.xi, kc.vehicle_leash[0], kc.vehicle_leash[1])
-        pq_next = np.empty(7)
-        reference.se3_step(pq_cmd, V, dt, pq_next)
+        nv, n = m.nv, m.n_joints
+        grad, w_joint, w = np.empty(n), np.empty(n), np.empty(nv)
+        zeta_d, zeta_d_dot, xi_d_next, pq_next = np.empty(nv), np.empty(nv), np.empty(m.nq), np.empty(7)
+        task_scale = period.resolve_reference(
+            J, V, V_ref, events.nu_d, k_v, st.xi, st.xi_d, st.zeta_d, pq_cmd, st.weights.grad_prev,
+            st.weights.w_joint, m.q_min, m.q_max, self._q_lo, self._q_hi, self._w_vehicle, cfg.vehicle.velocity_limit,
+            self._shaping, self._period_limits, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
+        )  # fmt: skip
+        weights = redundancy.WeightState(grad, w_joint)
 
         # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1)
         if cfg.kinematic_only:
@@ -520,7 +499,7 @@ class Simulation:
     def _govern(self, V_in: np.ndarray, R_0b: np.ndarray, g_be_d: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, int]:
         """The pilot's twist through the command governor (``uvms.control.governor``)."""
         kc, ws, st = self.config.kinematic, self.workspace, self._state
-        if not V_in.any():
+        if not np.count_nonzero(V_in):  # (cheaper than V_in.any() on a small array)
             return V_in, 0
         p_be = g_be_d[0:3, 3]
         depth = 0.0 if kc.reach_margin <= 0.0 or ws.contains(p_be) else max(-ws.signed_distance(p_be), 0.0)
@@ -541,10 +520,10 @@ class Simulation:
         m, cfg = self.model, self.config
         # the estimates are the model's terms at the true current at the vehicle, scaled (thesis 4.2); the
         # controller knows v_c, not how it changes
-        vc = self._water.velocity(st.current, float(st.xi[2]))
+        vc = self._telemetry.current  # the record of this state holds v_c at the vehicle (Simulation.current)
         out = smc.control(m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, vc, st.z, cfg.dt)
         if cut:
-            out = dataclasses.replace(out, tau=np.zeros_like(out.tau), saturated=np.zeros_like(out.saturated), z=st.z)
+            out = out._replace(tau=np.zeros_like(out.tau), saturated=np.zeros_like(out.saturated), z=st.z)
         if m.thrusters is None:
             tau, saturated, thrust, thrust_saturated = out.tau, out.saturated, st.thrust, self._no_thrust_saturation
         else:
@@ -553,7 +532,7 @@ class Simulation:
         xi_next, zeta_next = integrate(m, st.xi, st.zeta, tau, uniform, cfg.dt, profile=self._water.profile)
         zeta_free = zeta_next.copy()
         stop = reference.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
-        if stop.any():
+        if np.count_nonzero(stop):
             zeta_next = hard_stop_impulse(total.mass_matrix(m, self._data, xi_next), zeta_free, zeta_next)
         return PlantStep(tau, saturated, xi_next, zeta_next, stop, out.z, thrust, thrust_saturated, water)
 
@@ -609,9 +588,7 @@ class Simulation:
         """
         st, m, ws = self._state, self.model, self.workspace
         g_0e, g_be_d, g_0e_d = st.poses
-        g_cmd = np.eye(4)
-        g_cmd[0:3, 0:3] = rotation_matrix(st.pq_cmd[3:7])
-        g_cmd[0:3, 3] = st.pq_cmd[0:3]
+        g_cmd = homogeneous(st.pq_cmd)
         p_be = g_be_d[0:3, 3]
         ev = st.events
         q = st.xi[7:]
@@ -657,8 +634,6 @@ def hard_stop_impulse(M: np.ndarray, zeta: np.ndarray, zeta_stopped: np.ndarray)
 
 
 WRENCH_TOL = 1e-9  # relative: a vehicle axis the thrusters give to within this is not flagged
-JOINT_LOCKS = 2  # joints that may be locked in one period (redundancy.resolve)
-LOCKED_WEIGHT = 1e9  # the W entry of a locked joint
 BRAKE_TIME = 0.4  # s, time constant of the controlled stop of an e-stop or a watchdog hold
 CUT_REASON = "; actuators cut: the stop cannot hold the rates"
 BLOW_UP = 10.0  # times the watchdog's rate bounds: rates that say the controller itself blows the plant up

@@ -20,22 +20,22 @@ of the two rotations (eq. 3.15), with sign(0) taken as +1 so the gain never vani
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
 
-from uvms.dynamics import total
+from uvms.dynamics import bodies, rigid
+from uvms.dynamics.current import flow_of
 from uvms.geometry import quaternion, so3
+from uvms.geometry.quaternion import xi_to_pin
 
 if TYPE_CHECKING:
     from uvms.control.config import SMCConfig
     from uvms.model import Data, Model
 
 
-@dataclass(frozen=True)
-class SMCOutput:
+class SMCOutput(NamedTuple):
     """One evaluation of the controller.
 
     Attributes:
@@ -185,31 +185,40 @@ def control(
     """
     nv = zeta.size
     z = np.zeros(nv) if z is None else z
-    zeta_s, zeta_s_dot, e, z_dot, eta_err = virtual_reference(gains, xi, zeta, xi_d, zeta_d, zeta_d_dot, z)
-    parts = total.term_parts(model, data, xi, zeta, current_estimate)
+    # the rigid body's terms from pinocchio, the rest in one compiled call (data's buffers)
+    q = xi_to_pin(xi, data.q_pin)
+    M_RB = rigid.mass_matrix(model, data, q)
+    C_RB = rigid.coriolis_matrix(model, data, q, zeta)
     k = gains.estimate_scale
     scale = np.array([k.M, k.C, k.D, k.N, k.Xi])
     limit = np.inf if gains.tau_limit is None else gains.tau_limit
-    tau, tau_raw, s = np.empty(nv), np.empty(nv), np.empty(nv)
+    out = np.empty((8, nv))  # zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next
     saturated = np.empty(nv, dtype=np.bool_)
-    _law(
-        parts,
-        zeta,
-        zeta_s,
-        zeta_s_dot,
-        scale,
-        gains.Kd,
-        gains.Ks,
-        gains.boundary_layer,
-        limit,
-        tau,
-        tau_raw,
-        saturated,
-        s,
-    )
-    z_next = z.copy()
-    _integrate_error(z_next, z_dot, tau_raw, limit, gains.Ki, gains.integral_limit, dt)
+    eta_err = _control(
+        gains.lam, gains.c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
+        model.chain, model.body_array, model.added_mass_origin, model.env, flow_of(current_estimate),
+        M_RB, C_RB, *data.terms, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit, gains.integral_limit, dt,
+        out, saturated,
+    )  # fmt: skip
+    zeta_s, zeta_s_dot, e, _, tau, tau_raw, s, z_next = out
     return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err, z_next)
+
+
+@njit(cache=True)
+def _control(
+    lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, dh, body, MA, env, flow, M_RB, C_RB, M_A, C_A, D, N, Xi,
+    scale, Kd, Ks, epsilon, limit, bound, dt, out, saturated,
+):  # fmt: skip
+    """:func:`control` after pinocchio: eq. 3.22, the terms of ``bodies.terms``, eq. 3.28, the integral."""
+    zeta_s, zeta_s_dot, e, z_dot = out[0], out[1], out[2], out[3]
+    tau, tau_raw, s, z_next = out[4], out[5], out[6], out[7]
+    eta_err = _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot)
+    bodies.terms(dh, body, MA, env, xi, zeta, flow, M_A, C_A, D, N, Xi)
+    _law((M_RB, C_RB, M_A, C_A, D, N, Xi), zeta, zeta_s, zeta_s_dot, scale, Kd, Ks, epsilon, limit, tau, tau_raw,
+         saturated, s)  # fmt: skip
+    z_next[:] = z
+    _integrate_error(z_next, z_dot, tau_raw, limit, Ki, bound, dt)
+    return eta_err
 
 
 @njit(cache=True)

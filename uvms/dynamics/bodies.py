@@ -108,15 +108,31 @@ def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c):
+def buffers(n_bodies: int, nv: int):  # type: ignore[no-untyped-def]
+    """Scratch arrays for :func:`bias` and :func:`terms` with n_bodies = n + 1 bodies and nv = 6 + n.
+
+    A caller that evaluates the dynamics many times per step (the integrator's stages) allocates
+    them once and passes them to :func:`bias_into`: per-stage code then allocates nothing.
+    Rows: R_0b (3, 3), R_b (n + 1, 3, 3), p_b (n + 1, 3), J and J_dot (n + 1, 6, nv), zeta_r (nv),
+    a_c (nv), the joint axes (n, 6), ten 6-vectors, AJ (6, nv), a 6x6 and a (5, 6) scratch.
+    """
+    return (
+        np.empty((3, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3)), np.empty((n_bodies, 6, nv)),
+        np.empty((n_bodies, 6, nv)), np.empty(nv), np.empty(nv), np.empty((n_bodies - 1, 6)), np.empty((10, 6)),
+        np.empty((6, nv)), np.empty((6, 6)), np.empty((5, 6)),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes):
     """Shared first half: vehicle rotation, chain, Jacobians, zeta_r and the current term a_c (eq. 2.55')."""
     rotation(xi[3:7], R_0b)
-    axes = np.empty((dh.shape[0], 6))
     dh_chain.poses(dh, xi[7:], R_b, p_b, axes)
     dh_chain.body_jacobians(R_b, p_b, axes, J)
     dh_chain.jacobian_derivatives(J, zeta[6:], Jd)
     for k in range(zeta.shape[0]):
         zeta_r[k] = zeta[k]
+        a_c[k] = 0.0
     vc = flow[0]
     vcb = np.empty(3)
     for r in range(3):
@@ -157,18 +173,10 @@ def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
 
 
 @njit(cache=True)
-def _prepare(dh, xi, zeta, flow):
-    """Buffers and the shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms`."""
-    nb = dh.shape[0] + 1
-    nv = nb + 5
-    R_0b = np.empty((3, 3))
-    R_b = np.empty((nb, 3, 3))
-    p_b = np.empty((nb, 3))
-    J = np.empty((nb, 6, nv))
-    Jd = np.empty((nb, 6, nv))
-    zeta_r = np.empty(nv)
-    a_c = np.zeros(nv)
-    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c)
+def _prepare(dh, xi, zeta, flow, buf):
+    """The shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms` into ``buf`` (:func:`buffers`)."""
+    R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7]
+    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes)
     return R_0b, R_b, J, Jd, zeta_r, a_c
 
 
@@ -225,22 +233,20 @@ def bias(
         The largest angular-velocity component of any body relative to the water [rad/s], which
         sets how stiff the quadratic damping is (``uvms.integrator``).
     """
-    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow)
+    buf = buffers(dh.shape[0] + 1, zeta.shape[0])
+    return bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf)
+
+
+@njit(cache=True)
+def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
+    """:func:`bias` with its scratch arrays ``buf`` from :func:`buffers` (overwritten)."""
+    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
     changing = _changing(flow)
     M_out[:, :] = 0.0
     b_out[:] = 0.0
-    Vr = np.empty(6)
-    acc = np.empty(6)
-    tmp = np.empty(6)
-    F = np.empty(6)
-    Vc = np.empty(6)
-    Fc = np.empty(6)
-    dd = np.empty(6)
-    up = np.empty(3)
-    W = np.empty(6)
-    AJ = np.empty((6, zeta.shape[0]))
-    Mt = np.empty((6, 6))
-    scratch = np.empty((5, 6))
+    vec, AJ, Mt, scratch = buf[8], buf[9], buf[10], buf[11]
+    Vr, acc, tmp, F, Vc, Fc, dd, W = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    up = vec[8, 0:3]
     w_max = 0.0
     for i in range(J.shape[0]):
         ncol = 6 + i
@@ -337,7 +343,7 @@ def terms(
     With these, C_A zeta + D zeta + Xi equals the added-mass, damping and current part of
     :func:`bias`, whatever the split.
     """
-    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow)
+    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buffers(dh.shape[0] + 1, zeta.shape[0]))
     changing = _changing(flow)
     M_A_out[:, :] = 0.0
     C_A_out[:, :] = 0.0

@@ -90,7 +90,7 @@ def relative_velocity(xi: np.ndarray, zeta: np.ndarray, current: np.ndarray) -> 
 
 def flow_of(current: np.ndarray) -> np.ndarray:
     """The flow (3, 3) [v_c, c_dot, a_f] of a current given as v_c (3,) (constant) or as a flow."""
-    c = np.asarray(current, dtype=float)
+    c = current if type(current) is np.ndarray and current.dtype == np.float64 else np.asarray(current, dtype=float)
     if c.shape == (3, 3):
         return np.ascontiguousarray(c)
     if c.shape != (3,):

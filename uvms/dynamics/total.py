@@ -50,7 +50,13 @@ class DynamicsTerms:
 def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Solve A x = b for a symmetric positive definite A (Cholesky, in place on a copy)."""
     n = A.shape[0]
-    L = np.zeros((n, n))
+    solve_spd_into(A, b, out, np.empty((n, n)), np.empty(n))
+
+
+@njit(cache=True)
+def solve_spd_into(A: np.ndarray, b: np.ndarray, out: np.ndarray, L: np.ndarray, y: np.ndarray) -> None:
+    """:func:`_solve_spd` with its scratch L (n, n) and y (n,) (overwritten; only L's lower triangle is used)."""
+    n = A.shape[0]
     for j in range(n):
         s = A[j, j]
         for k in range(j):
@@ -64,7 +70,6 @@ def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
             for k in range(j):
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / L[j, j]
-    y = np.empty(n)
     for i in range(n):
         t = b[i]
         for k in range(i):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms.geometry.quaternion import rotation
 from uvms.geometry.so3 import hat
 
 
@@ -37,6 +38,17 @@ def translation_adjoint_inverse(r: np.ndarray) -> np.ndarray:
     Ad = np.eye(6)
     Ad[0:3, 3:6] = -hat(r)
     return Ad
+
+
+@njit(cache=True)
+def homogeneous(pq: np.ndarray) -> np.ndarray:
+    """The transform g (4, 4) of a pose pq = [p (3), Q (4)] (Q scalar first, normalised by ``rotation``)."""
+    g = np.zeros((4, 4))
+    rotation(pq[3:7], g[0:3, 0:3])
+    for r in range(3):
+        g[r, 3] = pq[r]
+    g[3, 3] = 1.0
+    return g
 
 
 @njit(cache=True, inline="always")
