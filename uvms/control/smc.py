@@ -194,11 +194,12 @@ def control(
     limit = np.inf if gains.tau_limit is None else gains.tau_limit
     out = np.empty((8, nv))  # zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next
     saturated = np.empty(nv, dtype=np.bool_)
+    M_A, C_A, D, N, Xi = data.terms
     eta_err = _control(
         gains.lam, gains.c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
         model.chain, model.body_array, model.added_mass_origin, model.env, flow_of(current_estimate),
-        M_RB, C_RB, *data.terms, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit, gains.integral_limit, dt,
-        out, saturated,
+        M_RB, C_RB, M_A, C_A, D, N, Xi, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
+        gains.integral_limit, dt, out, saturated,
     )  # fmt: skip
     zeta_s, zeta_s_dot, e, _, tau, tau_raw, s, z_next = out
     return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err, z_next)

@@ -108,7 +108,7 @@ def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def buffers(n_bodies: int, nv: int):  # type: ignore[no-untyped-def]
+def buffers(n_bodies: int, nv: int):
     """Scratch arrays for :func:`bias` and :func:`terms` with n_bodies = n + 1 bodies and nv = 6 + n.
 
     A caller that evaluates the dynamics many times per step (the integrator's stages) allocates
