@@ -77,7 +77,6 @@ def warm_plant(model_path: str | None = None) -> None:
     from uvms.control import redundancy
     from uvms.control.config import ControlConfig
     from uvms.dynamics import total
-    from uvms.geometry.quaternion import rotation_matrix
     from uvms.integrator import integrate
     from uvms.model import load_model
     from uvms.simulation import Simulation
@@ -95,7 +94,6 @@ def warm_plant(model_path: str | None = None) -> None:
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
     # as Simulation.step calls them (the same argument types: one compiled signature)
     J = kinematics.ee_jacobian(model, data, st.xi_d)
-    sim._govern(np.full(6, 1e-3), rotation_matrix(st.xi_d[3:7]), st.poses.g_be_d, J)
     kc = sim.config.kinematic
     redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
     sys.stdout.flush()

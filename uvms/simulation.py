@@ -43,7 +43,7 @@ from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
 from uvms.dynamics.current import Water, WaterState
 from uvms.errors import CommandError, ConfigError
-from uvms.geometry.quaternion import from_rotation, rotation_matrix, to_rpy
+from uvms.geometry.quaternion import from_rotation, rotation_matrix
 from uvms.geometry.se3 import homogeneous
 from uvms.integrator import integrate
 from uvms.kinematics import dh
@@ -247,10 +247,29 @@ class Simulation:
         T = kc.zeta_filter_time_constants
         self._shaping = np.stack([self._zeta_step, T, np.exp(-config.dt / T)])
         leash_on = not config.kinematic_only
-        self._period_limits = np.array([
-            config.dt, kc.damping_threshold, kc.damping_max, self._q_rate, self._q_accel, self._decay,
-            kc.vehicle_leash[0], kc.vehicle_leash[1], kc.filter_zeta_d, leash_on,
-        ], dtype=float)  # fmt: skip
+        self._period_limits = np.array(
+            [
+                config.dt,
+                kc.damping_threshold,
+                kc.damping_max,
+                self._q_rate,
+                self._q_accel,
+                self._decay,
+                kc.vehicle_leash[0],
+                kc.vehicle_leash[1],
+                kc.filter_zeta_d,
+                leash_on,
+                kc.clik_gain,
+                kc.clik_max_error[0],
+                kc.clik_max_error[1],
+                kc.reach_margin,
+                self._F_accel,
+                vc.anticipation,
+            ],
+            dtype=float,
+        )  # fmt: skip (the order of uvms.control.period's constants)
+        self._event_parameters = vehicle.parameters(vc)
+        self._ws_arrays = (*ws.query_arrays, ws.center, ws.wi_radius)
         self._watchdog_limits = watchdog.bounds(config.watchdog)
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
@@ -381,27 +400,30 @@ class Simulation:
         if st.holding:
             st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": "", "actuators_off": False})
         J = kinematics.ee_jacobian(m, self._data, st.xi_d)  # body Jacobian: depends on q only
-        V, limited = self._govern(V_in, R_0b_d, g_be_d, J)
-
-        # kinematic control (3.2), held to the commanded pose
-        pq_cmd = st.pq_cmd.copy()
-        V_ref = np.empty(6)
-        reference.clik(pq_cmd, st.poses.g_0e_d, V, kc.clik_gain, kc.clik_max_error, V_ref)
-        events = vehicle.command(st.events, cfg.vehicle, self.workspace, g_be_d, V_ref, to_rpy(R_0b_d), dt)
-        vehicle.limit_thrust(st.events.nu_d, events.nu_d, self._M_v, self._F_accel, dt)
         k_v = (
             redundancy.arm_dexterity(redundancy.arm_sigma_min(J), kc.singularity_threshold)
             if kc.singularity_threshold
             else 1.0
         )
-        nv, n = m.nv, m.n_joints
-        grad, w_joint, w = np.empty(n), np.empty(n), np.empty(nv)
-        zeta_d, zeta_d_dot, xi_d_next, pq_next = np.empty(nv), np.empty(nv), np.empty(m.nq), np.empty(7)
-        task_scale = period.resolve_reference(
-            J, V, V_ref, events.nu_d, k_v, st.xi, st.xi_d, st.zeta_d, pq_cmd, st.weights.grad_prev,
-            st.weights.w_joint, m.q_min, m.q_max, self._q_lo, self._q_hi, self._w_vehicle, cfg.vehicle.velocity_limit,
-            self._shaping, self._period_limits, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
+
+        # kinematic control (3.2) in one compiled call: governor, CLIK, Algorithms 1-2, resolution
+        nv, n, ev = m.nv, m.n_joints, st.events
+        V, pq_cmd, nu_d, grad, w_joint = np.empty(6), np.empty(7), np.empty(6), np.empty(n), np.empty(n)
+        w, zeta_d, zeta_d_dot, xi_d_next = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(m.nq)
+        pq_next = np.empty(7)
+        cases = np.empty(5, dtype=np.int64)
+        V_s, F_s, cells, col_start, col_tris, lo, inv_h, boxes, nodes, order, p_bs, r_i = self._ws_arrays
+        e_scalars, e_vectors = self._event_parameters
+        task_scale = period.kinematic_control(
+            V_in, J, k_v, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, g_be_d, st.poses.g_0e_d, st.poses.g_0e,
+            ev.nu_d, np.array([ev.return_to_wi, ev.return_to_psi_i]), st.weights.grad_prev, st.weights.w_joint,
+            V_s, F_s, cells, col_start, col_tris, lo, inv_h, boxes, nodes, order, p_bs, r_i, m.q_min, m.q_max,
+            self._q_lo, self._q_hi, self._M_v, self._w_vehicle, self._governor_limits, e_scalars, e_vectors,
+            self._shaping, self._period_limits,
+            V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
         )  # fmt: skip
+        limited, lin, ang, to_wi, to_psi_i = cases.tolist()
+        events = vehicle.EventState(bool(to_wi), bool(to_psi_i), lin, ang, nu_d)
         weights = redundancy.WeightState(grad, w_joint)
 
         # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1)
@@ -495,20 +517,6 @@ class Simulation:
         w = np.concatenate([self._w_vehicle, st.weights.w_joint])
         self._telemetry = self._make_telemetry(np.zeros(6), False, 1.0, ps.saturated, ps.stop, w, ps.thrust_saturated)
         return self._telemetry
-
-    def _govern(self, V_in: np.ndarray, R_0b: np.ndarray, g_be_d: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, int]:
-        """The pilot's twist through the command governor (``uvms.control.governor``)."""
-        kc, ws, st = self.config.kinematic, self.workspace, self._state
-        if not np.count_nonzero(V_in):  # (cheaper than V_in.any() on a small array)
-            return V_in, 0
-        p_be = g_be_d[0:3, 3]
-        depth = 0.0 if kc.reach_margin <= 0.0 or ws.contains(p_be) else max(-ws.signed_distance(p_be), 0.0)
-        V = np.empty(6)
-        flags = governor.govern(
-            V_in, R_0b, g_be_d, ws.center, depth, st.zeta[0:6], st.pq_cmd, st.poses.g_0e, J,
-            self._governor_limits, V,
-        )  # fmt: skip
-        return V, flags
 
     def _control_and_plant(
         self, st: LoopState, zeta_d: np.ndarray, zeta_d_dot: np.ndarray, cut: bool = False

@@ -173,32 +173,67 @@ def command(
     """
     p_be = g_be[0:3, 3]
     inside = ws.contains(p_be)
-    exit_soon = False
-    if inside and cfg.anticipation > 0.0:
-        # follow before the exit when the end effector moves away from O_s so fast that the vehicle,
-        # starting now at its acceleration a, would let it open a gap v^2 / (2 a) past the boundary
-        p_se = p_be - ws.center
-        n = math.sqrt(float(p_se @ p_se))
-        v_out = float((g_be[0:3, 0:3] @ V_e[0:3]) @ p_se) / n if n > 0.0 else 0.0
-        gap = v_out * v_out / (2.0 * cfg.anticipation)
-        exit_soon = v_out > 0.0 and ws.distance_to_boundary(p_be) < gap
+    gap = exit_gap(g_be, V_e, ws.center, cfg.anticipation) if inside else -1.0
+    exit_soon = gap >= 0.0 and ws.distance_to_boundary(p_be) < gap
     flags = np.array([state.return_to_wi, state.return_to_psi_i])
     nu_d = np.empty(6)
+    scalars, vectors = parameters(cfg)
     lin, ang = _command(
-        g_be, V_e, rpy, state.nu_d, ws.center, ws.wi_radius, inside, exit_soon, flags,
-        cfg.k_lin, math.radians(cfg.psi_i_deg), math.radians(cfg.psi_s_deg), cfg.k_ang,
-        cfg.k_roll_pitch, cfg.velocity_limit, cfg.acceleration_limit, cfg.reference_filter_time_constants, dt, nu_d,
-        cfg.return_when_idle, cfg.idle_speed,
-    )  # fmt: skip
+        g_be, V_e, rpy, state.nu_d, ws.center, ws.wi_radius, inside, exit_soon, flags, scalars, vectors, dt, nu_d
+    )
     return EventState(bool(flags[0]), bool(flags[1]), lin, ang, nu_d)
 
 
+def parameters(cfg: VehicleEventsConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The settings :func:`_command` reads, packed once per setting as (scalars, vectors).
+
+    scalars: [k_lin, psi_i [rad], psi_s [rad], k_ang, return_when_idle (1/0), idle_speed [m/s]];
+    vectors (4, 6): rows k_roll_pitch (2, zero-padded), velocity_limit, acceleration_limit,
+    reference_filter_time_constants.
+    """
+    scalars = np.array([
+        cfg.k_lin, math.radians(cfg.psi_i_deg), math.radians(cfg.psi_s_deg), cfg.k_ang, float(cfg.return_when_idle),
+        cfg.idle_speed,
+    ])  # fmt: skip
+    vectors = np.zeros((4, 6))
+    vectors[0, 0:2] = cfg.k_roll_pitch
+    vectors[1] = cfg.velocity_limit
+    vectors[2] = cfg.acceleration_limit
+    vectors[3] = cfg.reference_filter_time_constants
+    return scalars, vectors
+
+
 @njit(cache=True)
-def _command(
-    g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags, k_lin, psi_i, psi_s, k_ang, k_rp, limit,
-    accel, T, dt, out, return_when_idle, idle_speed,
-):  # fmt: skip
-    """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases."""
+def exit_gap(g_be: np.ndarray, V_e: np.ndarray, p_bs: np.ndarray, anticipation: float) -> float:
+    """The gap v_out^2 / (2 a) of ``anticipation`` = a [m/s^2], or -1 when it is off or no exit is ahead.
+
+    v_out is the end effector's speed away from O_s along p_se; the vehicle, starting now at its
+    acceleration a, would let it open that gap past the boundary: Algorithm 1 follows once the
+    end effector inside W_s is closer to the boundary than the gap.
+    """
+    if not anticipation > 0.0:
+        return -1.0
+    p_se = g_be[0:3, 3] - p_bs
+    n = np.sqrt(p_se @ p_se)
+    v_out = (np.ascontiguousarray(g_be[0:3, 0:3]) @ np.ascontiguousarray(V_e[0:3])) @ p_se / n if n > 0.0 else 0.0
+    return v_out * v_out / (2.0 * anticipation) if v_out > 0.0 else -1.0
+
+
+@njit(cache=True)
+def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags, scalars, vectors, dt, out):
+    """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases.
+
+    ``scalars``, ``vectors``: the settings of :func:`parameters`.
+    """
+    k_lin, psi_i, psi_s, k_ang, return_when_idle, idle_speed = (
+        scalars[0],
+        scalars[1],
+        scalars[2],
+        scalars[3],
+        scalars[4] != 0.0,
+        scalars[5],
+    )
+    k_rp, limit, accel, T = vectors[0, 0:2], vectors[1], vectors[2], vectors[3]
     R_be = np.ascontiguousarray(g_be[0:3, 0:3])
     p_be = g_be[0:3, 3].copy()
     v_e_b = R_be @ np.ascontiguousarray(V_e[0:3])

@@ -186,9 +186,10 @@ def from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     )
 
 
+@njit(cache=True)
 def to_rpy(R: np.ndarray) -> np.ndarray:
-    """Roll-pitch-yaw angles [phi, theta, psi] of a rotation matrix (inverse of :func:`from_rpy`)."""
-    r21, r22, r20, r10, r00 = float(R[2, 1]), float(R[2, 2]), float(R[2, 0]), float(R[1, 0]), float(R[0, 0])
+    """Roll-pitch-yaw angles [phi, theta, psi] of a rotation matrix (3, 3) (inverse of :func:`from_rpy`)."""
+    r21, r22, r20, r10, r00 = R[2, 1], R[2, 2], R[2, 0], R[1, 0], R[0, 0]
     return np.array([math.atan2(r21, r22), -math.asin(min(1.0, max(-1.0, r20))), math.atan2(r10, r00)])
 
 

@@ -587,6 +587,18 @@ class Workspace:
             raise WorkspaceError(f"contains: expected finite coordinates, got {p!r}")
         return False
 
+    @property
+    def query_arrays(self) -> tuple[Any, ...]:
+        """What compiled code needs to query W_s, in the argument order of ``_grid.contains_many``.
+
+        (vertices, faces, the grid's cells, column starts, column triangles, corner lo [m],
+        1 / cell size [1/m], then the BVH's boxes, nodes and order of ``_bvh.unsigned_distance_many``).
+        """
+        return (
+            self.vertices, self.faces, self._cells, self._col_start, self._col_tris, self._lo, self._inv_h,
+            *self._bvh,
+        )  # fmt: skip
+
     def contains_many(self, P: Any) -> np.ndarray:
         """Inside test of many points, (N, 3) in F_b [m] -> (N,) bool.
 
