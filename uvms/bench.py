@@ -13,12 +13,16 @@ from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from uvms.dynamics import total
 from uvms.integrator import integrate
 from uvms.model import Model, load_model
+
+if TYPE_CHECKING:
+    from uvms.simulation import Simulation
 from uvms.workspace import bench as workspace_bench
 
 
@@ -115,23 +119,43 @@ def main(sections: list[str] | None = None, extra: dict[str, Callable[[], list[s
     return 0
 
 
-def closed_loop_lines(model: Model) -> list[str]:
-    """One full control period (kinematic control + events + SMC + plant) at 8 ms and 2 ms."""
+# the closed loop's goals per period: real-time factor (issue 10) and cost [us] (issue 16)
+PERIOD_GOALS = {0.008: (50, 40.0), 0.002: (10, 30.0)}
+FLYING_TWIST = (0.05, 0.02, 0.0, 0.0, 0.0, 0.05)  # tool frame: forward, sideways and yawing, inside the limits
+
+
+def _flying(model: Model, dt: float) -> tuple[Simulation, np.ndarray]:
+    """A simulation with the default settings at period dt that has flown FLYING_TWIST for 1 s."""
     from uvms.control.config import ControlConfig
     from uvms.simulation import Simulation
 
+    sim = Simulation(model, ControlConfig.of_model(model).replace(dt=dt))
+    twist = np.array(FLYING_TWIST)
+    for _ in range(round(1.0 / dt)):
+        sim.step(twist)
+    return sim, twist
+
+
+def _plant_us(sim: Simulation) -> float:
+    """One plant step (RK4 substeps) at the simulation's state, with its last tau and current."""
+    st, out = sim.state(), (np.empty(sim.model.nq), np.empty(sim.model.nv))
+    return per_call_us(partial(integrate, sim.model, st.xi, st.zeta, st.tau, sim.current, sim.config.dt, out))
+
+
+def closed_loop_lines(model: Model) -> list[str]:
+    """One full control period (kinematic control + events + SMC + plant + record) at 8 ms and 2 ms.
+
+    Beside it, the plant step alone at the same state: what the controllers around it cost.
+    """
     lines = []
-    base = ControlConfig.of_model(model)
-    for dt in (0.008, 0.002):
-        sim = Simulation(model, base.replace(dt=dt))
-        twist = np.array([0.05, 0.02, 0.0, 0.0, 0.0, 0.05])
-        for _ in range(round(1.0 / dt)):
-            sim.step(twist)
+    for dt, (factor, cost) in PERIOD_GOALS.items():
+        sim, twist = _flying(model, dt)
         t = per_call_us(partial(sim.step, twist), min_time=1.0)
-        goal = 50 if dt == 0.008 else 10
+        plant = _plant_us(sim)
         lines.append(
             f"closed loop, one control period dt = {dt * 1e3:.0f} ms:          {t:8.1f} us/period  "
-            f"({dt / (t * 1e-6):.0f}x real time, goal >= {goal}x)"
+            f"({dt / (t * 1e-6):.0f}x real time, goals >= {factor}x and <= {cost:.0f} us; the plant step in it "
+            f"{plant:.1f} us, the rest {t - plant:.1f} us)"
         )
     return lines
 
@@ -242,13 +266,23 @@ def mujoco_lines(model: Model) -> list[str]:
     except ImportError:
         return ["mujoco: not installed (it is in the dev dependency group: uv sync --group dev)"]
     lines = []
+    steps = {}
     for integrator in ("RK4", "implicitfast", "Euler"):
         mj_model = mujoco.MjModel.from_xml_string(mjcf(model, integrator))
         mj_data = mujoco.MjData(mj_model)
         mj_data.qvel[:] = 0.1
-        t = per_call_us(partial(mujoco.mj_step, mj_model, mj_data), min_time=1.0)
+        t = steps[integrator] = per_call_us(partial(mujoco.mj_step, mj_model, mj_data), min_time=1.0)
         lines.append(
             f"mujoco {mujoco.__version__} mj_step, {integrator:12s} dt = 8 ms:       {t:8.1f} us/step  "
             f"({0.008 / (t * 1e-6):.0f}x real time, physics alone)"
         )
+    # ours in the same run, on the same machine: the yardstick is the ratio
+    sim, twist = _flying(model, 0.008)
+    period = per_call_us(partial(sim.step, twist), min_time=1.0)
+    plant = _plant_us(sim)
+    rk4 = steps["RK4"]
+    lines.append(
+        f"ours at dt = 8 ms: closed-loop period {period:.1f} us = {period / rk4:.1f}x mj_step RK4, plant step "
+        f"{plant:.1f} us = {plant / rk4:.1f}x (goal: the period <= 1x, issue 16)"
+    )
     return lines
