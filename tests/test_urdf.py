@@ -21,10 +21,9 @@ from conftest import random_state
 import uvms
 from server.cli import main
 from uvms.dynamics import bodies, total
-from uvms.dynamics.current import NO_PROFILE
 from uvms.errors import ModelError
 from uvms.geometry.quaternion import xi_to_pin
-from uvms.integrator import _derivative, integrate
+from uvms.integrator import integrate, state_derivative
 from uvms.kinematics import body_poses
 from uvms.kinematics import dh as chain
 from uvms.model import Model, load_model
@@ -103,9 +102,6 @@ def test_round_trip_gives_the_same_dynamics(model, loaded):
     # the same joints; the DH model's rows also carry their DH parameters (its closed-form path)
     assert np.abs(loaded.chain[:, : chain.DH_ROW] - model.chain[:, : chain.DH_ROW]).max() < 1e-15
     d0, d1 = model.create_data(), loaded.create_data()
-    M0, M1, b, xd0, xd1, zd0, zd1 = (np.empty((12, 12)), np.empty((12, 12)), np.empty(12), np.empty(13),
-                                     np.empty(13), np.empty(12), np.empty(12))  # fmt: skip
-    flow = np.empty((3, 3))
     for xi, zeta, tau, vc in _states(model, 10, seed=3):
         a0 = total.forward_dynamics(model, d0, xi, zeta, tau, vc)
         a1 = total.forward_dynamics(loaded, d1, xi, zeta, tau, vc)
@@ -113,9 +109,8 @@ def test_round_trip_gives_the_same_dynamics(model, loaded):
         M = total.mass_matrix(model, d0, xi)
         assert np.abs(total.mass_matrix(loaded, d1, xi) - M).max() <= 1e-9 * np.abs(M).max()
         # the integrator's compiled right-hand side (rigid body from the kernels, not pinocchio)
-        for m, Mx, xd, zd in ((model, M0, xd0, zd0), (loaded, M1, xd1, zd1)):
-            _derivative(m.chain, m.body_array, m.added_mass_origin, m.env, m.rigid_inertia_origin,
-                        xi, zeta, tau, np.stack([vc, np.zeros(3)]), NO_PROFILE, 0.0, flow, Mx, b, xd, zd)  # fmt: skip
+        xd0, zd0 = state_derivative(model, xi, zeta, tau, vc)
+        xd1, zd1 = state_derivative(loaded, xi, zeta, tau, vc)
         assert np.abs(xd1 - xd0).max() <= 1e-9 * max(1.0, np.abs(xd0).max())
         assert np.abs(zd1 - zd0).max() <= 1e-9 * max(1.0, np.abs(zd0).max())
     xi, zeta, tau, vc = _states(model, 1, seed=4)[0]
@@ -259,9 +254,7 @@ def test_any_serial_urdf_gives_pinocchios_kinematics_and_rigid_body(tmp_path):
         np.testing.assert_allclose(M_rigid - M_added, M_pin, atol=1e-12)
         np.testing.assert_allclose(b_rigid - b_added, pin.rnea(theirs, their_data, q, zeta, np.zeros(12)), atol=1e-11)
         # and the whole right-hand side against the pinocchio path of uvms.dynamics.total
-        zd, xd, b = np.empty(12), np.empty(13), np.empty(12)
-        _derivative(*args[:4], model.rigid_inertia_origin, xi, zeta, np.zeros(12), np.stack([vc, np.zeros(3)]),
-                    NO_PROFILE, 0.0, np.empty((3, 3)), M_added, b, xd, zd)  # fmt: skip
+        _, zd = state_derivative(model, xi, zeta, np.zeros(12), vc)
         np.testing.assert_allclose(zd, total.forward_dynamics(model, data, xi, zeta, np.zeros(12), vc), atol=1e-9)
 
 

@@ -133,6 +133,25 @@ def rk4(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, lam_lin, la
     return n
 
 
+def state_derivative(
+    model: Model, xi: np.ndarray, zeta: np.ndarray, tau: np.ndarray, current: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(xi_dot (7 + n,), zeta_dot (6 + n,)) as an RK4 stage evaluates them, in a constant current v_c (3,) [m/s].
+
+    The rigid body comes from the compiled per-body pass (``uvms.dynamics.bodies``), not
+    pinocchio: the tests hold it to ``uvms.dynamics.total.forward_dynamics``.
+    """
+    nv = model.nv
+    xi_dot, zeta_dot = np.empty(model.nq), np.empty(nv)
+    _derivative(
+        model.chain, model.body_array, model.added_mass_origin, model.env, model.rigid_inertia_origin, xi, zeta, tau,
+        np.stack([np.asarray(current, dtype=float), np.zeros(3)]), water.NO_PROFILE, 0.0, np.empty((3, 3)),
+        np.empty((nv, nv)), np.empty(nv), bodies.buffers(model.n_joints + 1, nv), np.empty((nv, nv)), np.empty(nv),
+        xi_dot, zeta_dot,
+    )  # fmt: skip
+    return xi_dot, zeta_dot
+
+
 def integrate(
     model: Model,
     xi: np.ndarray,

@@ -600,12 +600,11 @@ class Simulation:
         p_be = g_be_d[0:3, 3]
         ev = st.events
         q = st.xi[7:]
-        d = p_be - ws.center
         hold_reason = ("e-stop" if self._estop else st.trip) + (CUT_REASON if st.actuators_off else "")
         return Telemetry(
             t=st.t, xi=st.xi, zeta=st.zeta, xi_d=st.xi_d, zeta_d=st.zeta_d, tau=st.tau, tau_saturated=saturated,
             ee_pose=g_0e, ee_pose_desired=g_cmd, ee_pose_reference=g_0e_d, ee_position_vehicle=p_be,
-            inside_ws=ws.contains(p_be), in_wi=bool(d @ d < ws.wi_radius**2),
+            inside_ws=ws.contains(p_be), in_wi=ws.in_preferred(p_be),
             linear_mode=ev.linear_mode.value, angular_mode=ev.angular_mode.value,
             linear_reason=ev.linear_reason, angular_reason=ev.angular_reason,
             psi_be=vehicle.psi_be(g_be_d[0:3, 0:3]), W_diag=w, joint_limit_margin=np.minimum(q - m.q_min, m.q_max - q),

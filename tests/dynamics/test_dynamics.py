@@ -11,9 +11,8 @@ from conftest import random_state
 import uvms.model as um
 from uvms import kinematics
 from uvms.dynamics import bodies, rigid, total
-from uvms.dynamics.current import NO_PROFILE
 from uvms.geometry.quaternion import xi_to_pin
-from uvms.integrator import _derivative
+from uvms.integrator import state_derivative
 
 N_STATES = 60
 
@@ -107,15 +106,8 @@ def test_compiled_rigid_body_equals_pinocchio(model, states, data):
 
 
 def test_integrator_derivative_equals_forward_dynamics(model, states, data):
-    M, b, xd, zd = np.empty((model.nv, model.nv)), np.empty(model.nv), np.empty(model.nq), np.empty(model.nv)
-    flow = np.empty((3, 3))
-    # the integrator's scratch, reused over the states as over its stages
-    buf, L, y = bodies.buffers(model.n_joints + 1, model.nv), np.empty((model.nv, model.nv)), np.empty(model.nv)
     for xi, zeta, tau, vc in states:
-        _derivative(
-            model.chain, model.body_array, model.added_mass_origin, model.env, model.rigid_inertia_origin,
-            xi, zeta, tau, np.stack([vc, np.zeros(3)]), NO_PROFILE, 0.0, flow, M, b, buf, L, y, xd, zd,
-        )  # fmt: skip
+        xd, zd = state_derivative(model, xi, zeta, tau, vc)
         assert rel(zd, total.forward_dynamics(model, data, xi, zeta, tau, vc)) < 1e-10
         assert rel(xd, kinematics.analytic_jacobian(xi) @ zeta) < 1e-12
 
