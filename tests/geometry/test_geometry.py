@@ -74,6 +74,18 @@ def test_hat_cross_and_adjoints_match_the_thesis_sums():
         assert np.allclose(out, (pin.Motion(a).cross(pin.Motion(b))).vector, rtol=0, atol=1e-14)
 
 
+def test_homogeneous_is_pinocchios_placement_of_a_pose():
+    """se3.homogeneous([p, Q]) against pinocchio's SE3 from its (xyzw) quaternion, unit or not."""
+    rng = np.random.default_rng(6)
+    for scale in (1.0, 2.5):
+        Q = rng.normal(size=4)
+        Q *= scale / np.linalg.norm(Q)
+        p = rng.normal(size=3)
+        g = se3.homogeneous(np.concatenate([p, Q]))
+        ref = pin.XYZQUATToSE3(np.concatenate([p, Q[1:4], Q[0:1]]) / np.r_[1, 1, 1, [scale] * 4]).homogeneous
+        assert np.allclose(g, ref, rtol=0, atol=1e-14)
+
+
 def test_exp_and_log_agree_with_pinocchio_at_random_rotations():
     rng = np.random.default_rng(5)
     out, Q = np.empty(3), np.empty(4)
