@@ -1,4 +1,4 @@
-"""The FastAPI application: its lifespan owns the loop thread, the viser scene and the run store."""
+"""The FastAPI application: its lifespan owns the loop process, the viser scene and the run store."""
 
 from __future__ import annotations
 
@@ -7,52 +7,43 @@ import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
-import numpy as np
 from fastapi import FastAPI
 
 from server import errors
 from server.auth import check_control
-from server.channel import CommandChannel
 from server.guard import Guard
 from server.lease import Lease
-from server.loop import RealTimeLoop
+from server.loop_process import LoopProcess
 from server.routes import control, pages, results, runs, sim, state, teleop
 from server.runs import RunManager
 from server.services import Services
 from server.settings import Settings
-from server.startup import Startup
+from server.startup import KernelWatch, Startup
 from server.state import SnapshotHub, StateCache
-from uvms import ControlConfig, Simulation, load_model
+from uvms import load_model
 
 log = logging.getLogger(__name__)
 
 
-def build_services(settings: Settings, phase: Callable[[str], None] = lambda _: None) -> Services:
-    """The simulation and its loop, the run store and the scene (if enabled), all started.
+def build_services(
+    settings: Settings, phase: Callable[[str], None] = lambda _: None, watch: KernelWatch | None = None
+) -> Services:
+    """The loop process, the run store and the scene (if enabled), all started.
 
     Args:
         settings: the server's settings.
         phase: told what is being done now, in words (the start's progress).
+        watch: told of each kernel the loop process compiles.
     """
-    phase("loading the model")
-    model = load_model(settings.model)
-    config = ControlConfig.of_model(model).replace(dt=settings.control_period)
-    phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
-    simulation = Simulation(model, config)
-    phase("compiling the closed loop's step (first start only)")
-    # the first step loads or compiles its kernels: pay for it before the clock starts
-    simulation.step()
-    simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
-    simulation.reset()
-    channel = CommandChannel(settings.deadman)
-    loop = RealTimeLoop(simulation, channel)
-    svc = Services(
-        settings=settings, loop=loop, channel=channel, lease=Lease(settings.lease_idle), cache=StateCache(loop),
-        hub=SnapshotHub(loop), default_config=simulation.config,
-    )  # fmt: skip
-    svc.cache.get()  # compiles the W_s distance kernel now, not under the first client (GIL held)
-    phase("starting the loop")
+    phase("starting the simulation loop process")
+    loop = LoopProcess(settings.model, settings.control_period, settings.deadman, phase, watch)
     loop.start()
+    model = load_model(settings.model)  # this process's copy (the scene, the settings' sizes), meanwhile
+    loop.wait_ready()
+    svc = Services(
+        settings=settings, model=model, loop=loop, channel=loop.channel, lease=Lease(settings.lease_idle),
+        cache=StateCache(loop), hub=SnapshotHub(loop), default_config=loop.config,
+    )  # fmt: skip
     svc.runs = RunManager(settings.runs_dir, settings.max_queued_runs, settings.run_workers)
     svc.runs.start()
     if settings.viser:
@@ -115,7 +106,7 @@ def create_app(
             aio.call_soon_threadsafe(publish)
 
         startup = Startup(
-            lambda phase: build_services(settings, phase), ready, say, helper=settings.compile_helper,
+            lambda phase, watch: build_services(settings, phase, watch), ready, say, helper=settings.compile_helper,
             model=None if settings.model is None else str(settings.model),
         )  # fmt: skip
         app.state.startup = startup

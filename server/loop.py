@@ -69,6 +69,8 @@ class Snapshot:
         speed: sim seconds per wall second (None: as fast as possible).
         workspace: the W_s in use (for signed distances; read-only).
         published: ``time.perf_counter()`` when it was published.
+        wire: its state JSON as the loop process encoded it (``server.loop_process``; empty: not
+            encoded yet, ``server.state.StateCache`` builds it).
     """
 
     tick: int
@@ -83,6 +85,7 @@ class Snapshot:
     speed: float | None
     workspace: Workspace
     published: float
+    wire: str = ""
 
 
 class LoopStatistics(NamedTuple):
@@ -261,6 +264,11 @@ class RealTimeLoop:
         self._listeners.append(callback)
 
     # -- what others read -------------------------------------------------------------------------
+    @property
+    def config(self) -> ControlConfig:
+        """The settings in force (frozen: safe to read from any thread)."""
+        return self.sim.config
+
     @property
     def snapshot(self) -> Snapshot:
         """The latest published snapshot (a plain attribute read: atomic)."""

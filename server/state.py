@@ -22,13 +22,14 @@ from typing import Any
 import msgspec
 
 from server.loop import RealTimeLoop, Snapshot
+from server.loop_process import LoopProcess
 from server.models import PublishedState, StateSnapshot
 from uvms import telemetry
 
 _ENCODER = msgspec.json.Encoder()
 
 
-def state_payload(snap: Snapshot, loop: RealTimeLoop) -> dict[str, Any]:
+def state_payload(snap: Snapshot, loop: RealTimeLoop | LoopProcess) -> dict[str, Any]:
     """The state API's view of a snapshot, as plain JSON values (the loop statistics are read now).
 
     Its keys and types are those of :class:`StateSnapshot`: the loop's, and the telemetry's
@@ -49,7 +50,7 @@ def state_payload(snap: Snapshot, loop: RealTimeLoop) -> dict[str, Any]:
     return out
 
 
-def state_model(snap: Snapshot, loop: RealTimeLoop) -> PublishedState:
+def state_model(snap: Snapshot, loop: RealTimeLoop | LoopProcess) -> PublishedState:
     """The same, checked against the schema (tests; the hot path sends :func:`state_payload`)."""
     return StateSnapshot.model_validate(state_payload(snap, loop))
 
@@ -57,7 +58,7 @@ def state_model(snap: Snapshot, loop: RealTimeLoop) -> PublishedState:
 class StateCache:
     """The JSON text of the latest snapshot, built at most once per snapshot."""
 
-    def __init__(self, loop: RealTimeLoop) -> None:
+    def __init__(self, loop: RealTimeLoop | LoopProcess) -> None:
         self.loop = loop
         self._lock = threading.Lock()
         self._snap: Snapshot | None = None
@@ -67,6 +68,8 @@ class StateCache:
         """(snapshot, its JSON) for ``snap`` (default: the loop's latest)."""
         if snap is None:
             snap = self.loop.snapshot
+        if snap.wire:  # encoded by the loop process already
+            return snap, snap.wire
         with self._lock:
             if snap is not self._snap:
                 self._text = _ENCODER.encode(state_payload(snap, self.loop)).decode()
@@ -191,7 +194,7 @@ class SnapshotHub:
     subscription decides by its pacer whether its task is woken with it.
     """
 
-    def __init__(self, loop: RealTimeLoop) -> None:
+    def __init__(self, loop: RealTimeLoop | LoopProcess) -> None:
         self.loop = loop
         self._aio: asyncio.AbstractEventLoop | None = None
         self._subs: list[Subscription] = []
