@@ -39,6 +39,7 @@ import itertools
 import logging
 import multiprocessing
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -50,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from server.loop import LoopStatistics, Snapshot
+from server.loop import SWITCH_INTERVAL, LoopStatistics, Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -303,10 +304,14 @@ class LoopProcess:
         self.started = 0.0  # the loop's wall-clock origin of the states [perf_counter s]
         self._phase = phase
         self._compiling = compiling
+        self._switch_interval = sys.getswitchinterval()
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
         """Start the loop process (it builds its simulation meanwhile; :meth:`wait_ready` waits for it)."""
+        # this process's threads (the event loop, this reader, the scene) still share a GIL: the
+        # same short switch interval as the loop's bounds the wait of one behind another
+        sys.setswitchinterval(SWITCH_INTERVAL)
         self._process.start()
         # the child holds its own copies: closing ours lets each side see the other's end as EOF
         self._commands_in.close()
@@ -334,6 +339,7 @@ class LoopProcess:
             self._process.join(timeout)
         self._reader.join(timeout)
         self._commands.close()
+        sys.setswitchinterval(self._switch_interval)
 
     @property
     def alive(self) -> bool:

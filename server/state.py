@@ -1,9 +1,10 @@
 """From loop snapshots to the state payload, and the fan-out of new snapshots to WebSocket subscribers.
 
-The hot path of a pilot's latency. The loop thread tells :class:`SnapshotHub` of each new
-snapshot (one ``call_soon_threadsafe``, nothing polls); each subscriber sends the *latest*
-snapshot only (one that is superseded before its turn is never sent); the JSON of a snapshot is
-built once however many clients read it (:class:`StateCache`), from a plain dict by msgspec's
+The hot path of a pilot's latency. The reader of the loop process's pipe tells
+:class:`SnapshotHub` of each new snapshot (one ``call_soon_threadsafe``, nothing polls); each
+subscriber sends the *latest* snapshot only (one that is superseded before its turn is never
+sent); the JSON of a snapshot is built once however many clients read it, in the loop process
+(:class:`StateCache` there; the server forwards its text), from a plain dict by msgspec's
 encoder (about ten times pydantic's ``model_dump_json`` on this payload; the pydantic
 :class:`~server.models.StateSnapshot` stays the schema, and the tests check the one against
 the other). A subscriber's rate is kept by :class:`StreamPacer`: a token bucket that keeps one
@@ -188,10 +189,10 @@ class Subscription:
 class SnapshotHub:
     """Offers every new snapshot of the loop to the state subscribers (pushed, not polled).
 
-    The loop thread calls :meth:`published`, which hands over to the event loop with one
-    ``call_soon_threadsafe`` (only while someone subscribes, and at most one pending); the loop
-    never touches asyncio itself. There the snapshot's :func:`news` is computed once and each
-    subscription decides by its pacer whether its task is woken with it.
+    The loop process's reader thread calls :meth:`published`, which hands over to the event loop
+    with one ``call_soon_threadsafe`` (only while someone subscribes, and at most one pending).
+    There the snapshot's :func:`news` is computed once and each subscription decides by its
+    pacer whether its task is woken with it.
     """
 
     def __init__(self, loop: RealTimeLoop | LoopProcess) -> None:
@@ -227,7 +228,7 @@ class SnapshotHub:
         return None if self._aio is None else self._aio.call_later(delay, callback)
 
     def published(self) -> None:
-        """A new snapshot is out (called in the loop thread)."""
+        """A new snapshot is out (called in the reader thread of the loop process's pipe)."""
         aio = self._aio
         if aio is None or not self._subs or self._scheduled:
             return

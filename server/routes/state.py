@@ -21,7 +21,7 @@ MAX_STATE_RATE = 60.0  # Hz; the issue's ceiling, also a display's refresh rate
 
 @router.get("/health")
 def health(request: Request) -> Health:
-    """Whether the loop thread (and the 3D scene) are up; while the server starts, how far it is."""
+    """Whether the loop process (and the 3D scene) are up; while the server starts, how far it is."""
     startup = request.app.state.startup
     svc: Services | None = getattr(request.app.state, "services", None)
     if svc is None:
