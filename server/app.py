@@ -26,18 +26,32 @@ log = logging.getLogger(__name__)
 
 
 def build_services(
-    settings: Settings, phase: Callable[[str], None] = lambda _: None, watch: KernelWatch | None = None
-) -> Services:
+    settings: Settings, phase: Callable[[str], None] = lambda _: None, watch: KernelWatch | None = None,
+    loop: LoopProcess | None = None,
+) -> Services:  # fmt: skip
     """The loop process, the run store and the scene (if enabled), all started.
 
     Args:
         settings: the server's settings.
         phase: told what is being done now, in words (the start's progress).
         watch: told of each kernel the loop process compiles.
+        loop: the loop process of these settings, started already (``uvms serve`` starts it
+            first thing); default: started here.
     """
-    phase("starting the simulation loop process")
-    loop = LoopProcess(settings.model, settings.control_period, settings.deadman, phase, watch)
-    loop.start()
+    if loop is None:
+        phase("starting the simulation loop process")
+        loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
+        loop.start()
+    loop.report_to(phase, watch)
+    try:
+        return _services_around(settings, loop, phase)
+    except BaseException:
+        loop.stop()  # a start that failed half-way leaves no loop process behind
+        raise
+
+
+def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
+    """The rest of the services around a started loop process."""
     model = load_model(settings.model)  # this process's copy (the scene, the settings' sizes), meanwhile
     loop.wait_ready()
     svc = Services(
@@ -79,6 +93,7 @@ def create_app(
     settings: Settings | None = None,
     on_ready: Callable[[Services], None] | None = None,
     say: Callable[[str], None] | None = None,
+    loop: LoopProcess | None = None,
 ) -> FastAPI:
     """The app; its services start in the background when the lifespan is entered (``with TestClient(app)``, uvicorn).
 
@@ -89,6 +104,7 @@ def create_app(
         settings: default: from the environment.
         on_ready: called once the services are up (``uvms serve`` prints its URLs there).
         say: prints the start's progress (``uvms serve``: the terminal).
+        loop: the loop process, started already (default: the lifespan starts one).
     """
     settings = settings or Settings.from_sources()
 
@@ -106,8 +122,8 @@ def create_app(
             aio.call_soon_threadsafe(publish)
 
         startup = Startup(
-            lambda phase, watch: build_services(settings, phase, watch), ready, say, helper=settings.compile_helper,
-            model=None if settings.model is None else str(settings.model),
+            lambda phase, watch: build_services(settings, phase, watch, loop), ready, say,
+            helper=settings.compile_helper, model=None if settings.model is None else str(settings.model),
         )  # fmt: skip
         app.state.startup = startup
         startup.start()

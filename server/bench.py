@@ -11,10 +11,15 @@ seconds, and prints one line per case with the goal beside each figure:
   server received it), server -> state (until a published state used it, on the server's own
   clock: ``wall - command_wall``), state -> client (until the subscriber had it). The first and
   last leg need the two clocks related: estimated from the acks' ``received``/``answered`` (the
-  round trip with the least delay, NTP-style); their sum is exact, as is the middle leg;
+  round trip with the least delay, NTP-style); their sum is exact, as is the middle leg. Beside
+  the last leg, how late the clients' own event loop woke for a timer (``LAG_PROBE``): a state
+  already in the client's socket waits that long, a share of the leg that is the clients' and
+  the machine's, not the server's;
 * the loop rate achieved over the whole run against its target, and the overruns;
-* the tick compute time (the loop's own statistics, last 1024 ticks) and the server's RSS: all
-  its processes (the server, its loop process, multiprocessing's resource tracker) together;
+* the tick compute time (the loop's own statistics, last 1024 ticks) and the server's memory: the
+  RSS of all its processes (the server, its loop process, multiprocessing's resource tracker)
+  added up, which counts the libraries they share once per process, and their PSS, which counts
+  a shared page once in all;
 * the start: from launching ``uvms serve`` to the first answer of ``/api/health`` and to the loop
   running ("ready, the loop runs"), cold (``NUMBA_CACHE_DIR`` an empty folder and no bytecode
   yet, as a new user's first start) and warm (the start after it), with the CPU time of the
@@ -54,6 +59,10 @@ GOAL_RATE_ERROR = 0.01
 GOAL_RSS_MB = 400.0
 GOAL_HEALTH_S = 5.0  # first answer of /api/health, warm or cold
 GOAL_LIVE_S = {"warm": 3.0, "cold": 30.0}  # the loop runs
+# The clients' event loop checks how late it wakes for a timer this often [s]: a state that
+# reached the client's socket waits as long for it, so this is the client's (and the machine's)
+# share of the state -> client leg, not the server's.
+LAG_PROBE = 0.005
 
 
 class _Seen(msgspec.Struct):
@@ -125,7 +134,9 @@ def _server_tree(pid: int) -> dict[int, str]:
                 continue
             if "uvms._numba_cache" in cmdline:
                 continue
-            tree[child] = "loop process" if "spawn_main" in cmdline else "helper"
+            tree[child] = (
+                "loop process" if "spawn_main" in cmdline else "tracker" if "resource_tracker" in cmdline else "other"
+            )
             todo.append(child)
     return tree
 
@@ -228,26 +239,35 @@ def startup_lines(root: str | None = None) -> list[str]:
     return lines
 
 
-def _rss_mb(pid: int) -> float:
-    """Resident set size of a process [MB] (Linux /proc)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return math.nan
+def _memory_mb(pid: int) -> tuple[float, float]:
+    """(resident set size, proportional set size) of a process [MB] (Linux /proc).
+
+    The PSS shares each page among the processes that map it (the libraries two Python processes
+    both load count half in each), so the PSS of a group of processes adds up to their memory.
+    """
+    values = {}
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key in ("Rss", "Pss"):
+            values[key] = int(rest.split()[0]) / 1024.0
+    return values.get("Rss", math.nan), values.get("Pss", math.nan)
 
 
 def _memory(pid: int) -> str:
-    """The server's resident memory, all its processes together and each ("RSS 420 MB (server 250 + ...)")."""
-    parts: dict[str, float] = {}
+    """The server's memory, all its processes together and each ("RSS 420 MB, PSS 380 MB (server ...)")."""
+    parts: dict[str, tuple[float, float]] = {}
     for p, role in _server_tree(pid).items():
         try:
-            parts[role] = parts.get(role, 0.0) + _rss_mb(p)
+            rss, pss = _memory_mb(p)
         except OSError:
             continue
-    total = sum(parts.values())
-    ok = "ok" if total < GOAL_RSS_MB else "MISSED"
-    each = " + ".join(f"{role} {mb:.0f}" for role, mb in parts.items())
-    return f"RSS {total:.0f} MB ({each}; goal < {GOAL_RSS_MB:.0f} MB: {ok})"
+        old = parts.get(role, (0.0, 0.0))
+        parts[role] = (old[0] + rss, old[1] + pss)
+    rss = sum(r for r, _ in parts.values())
+    pss = sum(p for _, p in parts.values())
+    ok = "ok" if rss < GOAL_RSS_MB else "MISSED"
+    each = " + ".join(f"{role} {r:.0f}/{p:.0f}" for role, (r, p) in parts.items())
+    return f"RSS {rss:.0f} MB (goal < {GOAL_RSS_MB:.0f} MB: {ok}), PSS {pss:.0f} MB; RSS/PSS {each}"
 
 
 async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
@@ -265,6 +285,13 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
         used: dict[int, float] = {}  # seq -> server time of the first state that used it [server s]
         samples: list[tuple[int, float]] = []  # (seq, when a subscriber had the first state with it)
         stop = asyncio.Event()
+        lags: list[float] = []  # how late the clients' own event loop woke for a timer [s]
+
+        async def probe() -> None:
+            while not stop.is_set():
+                due = time.perf_counter() + LAG_PROBE
+                await asyncio.sleep(LAG_PROBE)
+                lags.append(time.perf_counter() - due)
 
         async def pilot() -> None:
             async with connect(f"{ws_base}/api/teleop/ws?token={token}") as ws:
@@ -309,7 +336,8 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
 
         before = (await http.get("/api/state")).json()
         wall0 = time.perf_counter()
-        tasks = [asyncio.create_task(pilot())] + [asyncio.create_task(subscriber()) for _ in range(subscribers)]
+        tasks = [asyncio.create_task(pilot()), asyncio.create_task(probe())]
+        tasks += [asyncio.create_task(subscriber()) for _ in range(subscribers)]
         await asyncio.sleep(duration)
         after = (await http.get("/api/state")).json()
         wall = time.perf_counter() - wall0
@@ -319,7 +347,7 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
             task.cancel()
     return {
         "before": before, "after": after, "wall": wall, "commands": len(sent), "sent": sent, "acks": acks,
-        "received": received, "used": used, "samples": samples,
+        "received": received, "used": used, "samples": samples, "lags": np.array(lags) * 1e3,
     }  # fmt: skip
 
 
@@ -378,7 +406,8 @@ def _one(period: float, subscribers: int, goal_ms: float, duration: float, root:
             f"server {case}: legs p50/p99: pilot -> server {_pct(legs['pilot_server'], 50):.1f}/"
             f"{_pct(legs['pilot_server'], 99):.1f} ms, server -> state {_pct(legs['server_state'], 50):.1f}/"
             f"{_pct(legs['server_state'], 99):.1f} ms, state -> client {_pct(legs['state_client'], 50):.1f}/"
-            f"{_pct(legs['state_client'], 99):.1f} ms"
+            f"{_pct(legs['state_client'], 99):.1f} ms (of which the clients' own event loop was late to wake "
+            f"{_pct(r['lags'], 50):.1f}/{_pct(r['lags'], 99):.1f} ms)"
         )
     ok = "ok" if error <= GOAL_RATE_ERROR else "MISSED"
     lines += [

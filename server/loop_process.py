@@ -47,11 +47,12 @@ from concurrent.futures import Future
 from dataclasses import replace
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from server.loop import SWITCH_INTERVAL, LoopStatistics, Snapshot
+if TYPE_CHECKING:
+    from server.loop import LoopStatistics, Snapshot
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +70,11 @@ _FIELDS = (
 
 class LoopProcessGone(RuntimeError):
     """The loop process ended (crashed or was killed): no action can run any more."""
+
+
+# the progress messages a start reports (kept until someone listens: the loop process may start
+# before the server's start-up reporting exists)
+_PROGRESS = ("phase", "compile", "compiled")
 
 
 def _pack(snap: Snapshot, wire: str) -> tuple[Any, ...]:
@@ -272,13 +278,13 @@ class LoopProcess:
         model_file: the parameter file of the model to simulate, None for the reference model.
         dt: the control period [s].
         deadman: the command channel's deadman [s].
-        phase: told each phase of the start, in words.
+        phase: told each phase of the start, in words (None: later, see :meth:`report_to`).
         compiling: told of each kernel the loop process compiles (``started(name)``, ``ended()``:
             a :class:`server.startup.KernelWatch`).
     """
 
     def __init__(
-        self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] = lambda _: None,
+        self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] | None = None,
         compiling: Any = None,
     ) -> None:  # fmt: skip
         ctx = multiprocessing.get_context("spawn")
@@ -297,18 +303,32 @@ class LoopProcess:
         self._ready = threading.Event()
         self._failed = ""
         self._gone = ""  # why the loop process ended (empty while it runs)
+        self._stopping = False  # asked to end: its end is no news
         self._workspace: Any = None
-        self._stats = LoopStatistics(None, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, None)
+        self._stats: LoopStatistics | None = None
         self._snapshot: Snapshot | None = None
         self.config: Any = None  # the settings in force in the loop (a ControlConfig, after start)
         self.started = 0.0  # the loop's wall-clock origin of the states [perf_counter s]
-        self._phase = phase
-        self._compiling = compiling
+        self._phase: Callable[[str], None] | None = None
+        self._compiling: Any = None
+        self._unreported: list[tuple[Any, ...]] = []
+        self.report_to(phase, compiling)
         self._switch_interval = sys.getswitchinterval()
+
+    def report_to(self, phase: Callable[[str], None] | None, compiling: Any = None) -> None:
+        """Tell ``phase`` and ``compiling`` of the start's progress from now on, and of what was said before."""
+        self._phase, self._compiling = phase, compiling
+        if phase is None:
+            return
+        early, self._unreported = self._unreported, []
+        for message in early:
+            self._progress(message)
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
         """Start the loop process (it builds its simulation meanwhile; :meth:`wait_ready` waits for it)."""
+        from server.loop import SWITCH_INTERVAL
+
         # this process's threads (the event loop, this reader, the scene) still share a GIL: the
         # same short switch interval as the loop's bounds the wait of one behind another
         sys.setswitchinterval(SWITCH_INTERVAL)
@@ -331,6 +351,7 @@ class LoopProcess:
 
     def stop(self, timeout: float = STOP_TIMEOUT) -> None:
         """Stop the loop and its process (terminated if it does not end in ``timeout`` seconds)."""
+        self._stopping = True
         with contextlib.suppress(LoopProcessGone):
             self._send(("quit",))
         self._process.join(timeout)
@@ -364,6 +385,7 @@ class LoopProcess:
 
     def stats(self) -> LoopStatistics:
         """The loop's statistics as of its latest snapshot."""
+        assert self._stats is not None, "the loop process has not started"
         return self._stats
 
     # -- actions ----------------------------------------------------------------------------------
@@ -442,8 +464,10 @@ class LoopProcess:
             except Exception:  # a listener's bug must not stop the reader
                 log.exception("loop process message %r", message[0])
         self._process.join(STOP_TIMEOUT)
-        code = self._process.exitcode
-        self._lost(f"the simulation loop process ended (exit code {code})")
+        if self._stopping:
+            self._gone = "the simulation loop process was stopped"
+        else:
+            self._lost(f"the simulation loop process ended (exit code {self._process.exitcode})")
 
     def _handle(self, message: tuple[Any, ...]) -> None:
         kind = message[0]
@@ -465,14 +489,11 @@ class LoopProcess:
                     future.set_result(snap)  # type: ignore[arg-type]
         elif kind == "workspace":
             self._workspace = message[1]
-        elif kind == "compile":
-            if self._compiling is not None:
-                self._compiling.started(message[1])
-        elif kind == "compiled":
-            if self._compiling is not None:
-                self._compiling.ended()
-        elif kind == "phase":
-            self._phase(message[1])
+        elif kind in _PROGRESS:
+            if self._phase is None:
+                self._unreported.append(message)
+            else:
+                self._progress(message)
         elif kind == "ready":
             _, self.started, self.config = message
             self._ready.set()
@@ -480,7 +501,18 @@ class LoopProcess:
             self._failed = message[1]
             self._ready.set()
 
+    def _progress(self, message: tuple[Any, ...]) -> None:
+        kind = message[0]
+        if kind == "phase" and self._phase is not None:
+            self._phase(message[1])
+        elif kind == "compile" and self._compiling is not None:
+            self._compiling.started(message[1])
+        elif kind == "compiled" and self._compiling is not None:
+            self._compiling.ended()
+
     def _unpack(self, fields: tuple[Any, ...], telemetry: Any, wire: str) -> Snapshot:
+        from server.loop import Snapshot
+
         values = dict(zip(_FIELDS, fields, strict=True))
         return Snapshot(telemetry=telemetry, workspace=self._workspace, wire=wire, **values)
 
