@@ -70,7 +70,7 @@ async def state_ws(
 
     Pushed as the loop publishes; a state superseded before its turn is skipped. A state with
     news (a new pilot command, the e-stop, a hold, a pause) goes out at once, on a one-message
-    reserve (``server.state.StreamPacer``: bursts of at most two). Closed with 1013 while the
+    reserve (``server.state.StreamPacer``: bursts of at most three). Closed with 1013 while the
     server is still starting.
     """
     svc = ws_services(websocket)
