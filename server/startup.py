@@ -143,7 +143,7 @@ class Startup:
         """Begin in the background."""
         self._began = time.perf_counter()
         self.watch.install()
-        if self._helper_wanted and not _plant_cached():
+        if self._helper_wanted and not plant_cached():
             self._start_helper()
         self._thread.start()
 
@@ -210,7 +210,7 @@ class Startup:
         self._say(f"uvms serve: {s.phase}{kernels}{current}, {s.elapsed:.0f} s")
 
 
-def _plant_cached() -> bool:
+def plant_cached() -> bool:
     """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
     import os
     from pathlib import Path
