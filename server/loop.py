@@ -1,5 +1,8 @@
 """The real-time loop: one thread that steps the simulation at its control period, paced on wall time.
 
+It runs in the loop process (``server.loop_process``), which owns the simulation; the server's
+process reaches it only through that module's pipes.
+
 Pacing (as in MuJoCo's viewer and loop-rate-limiters): tick k is due at an absolute deadline
 ``start + k * period`` on ``time.perf_counter``, with ``period = dt / speed``, so small wake-up
 jitter never accumulates and sim time follows wall time. A tick that starts a whole period late
