@@ -38,6 +38,7 @@ import contextlib
 import itertools
 import logging
 import multiprocessing
+import queue
 import signal
 import sys
 import threading
@@ -99,16 +100,18 @@ class _Outbox:
 
 
 class _Publisher:
-    """Forwards the loop's snapshots to the server from a thread of its own (the loop never blocks on the pipe).
+    """Sends the loop's snapshots and the actions' results to the server, from a thread of its own.
 
-    Latest only: the loop thread just wakes it; it sends the newest snapshot, routine ones at most
-    every ROUTINE_EVERY, those with news at once.
+    The loop thread only wakes it (publishing, or resolving an action's future), so the loop never
+    blocks on the pipe. Latest only: it sends the newest snapshot, routine ones at most every
+    ROUTINE_EVERY, those with news at once; every result, in order.
     """
 
     def __init__(self, loop: Any, cache: Any, outbox: _Outbox) -> None:
         self.loop, self.cache, self.outbox = loop, cache, outbox
         self.wake = threading.Event()
         self.stopped = False
+        self._answers: queue.SimpleQueue[tuple[int, Future[Snapshot]]] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name="uvms-loop-publisher", daemon=True)
 
     def start(self) -> None:
@@ -118,6 +121,24 @@ class _Publisher:
         self.stopped = True
         self.wake.set()
         self._thread.join(2.0)
+
+    def answer_to(self, ident: int) -> Callable[[Future[Snapshot]], None]:
+        """The done-callback of action ``ident``'s future: its result is sent to the server."""
+
+        def done(future: Future[Snapshot]) -> None:
+            self._answers.put((ident, future))
+            self.wake.set()
+
+        return done
+
+    def _answer(self, ident: int, future: Future[Snapshot]) -> None:
+        config = self.loop.config
+        try:
+            snap = future.result()
+        except BaseException as exc:  # LoopStateError, UVMSError, a cancellation: re-raised in the server
+            self.outbox.send(("done", ident, exc, None, config))
+            return
+        self.outbox.send(("done", ident, None, _pack(snap, self.cache.get(snap)[1]), config), snap.workspace)
 
     def _run(self) -> None:
         from server.state import news
@@ -131,17 +152,19 @@ class _Publisher:
                 self.wake.wait()
             self.wake.clear()
             pending = False
-            snap = self.loop.snapshot
-            if snap is last:
-                continue
-            snap_news = news(snap)
-            hold = last_sent + ROUTINE_EVERY - time.perf_counter()
-            if snap_news == last_news and hold > 0:
-                self.wake.wait(hold)  # a newer snapshot (perhaps with news) ends the wait early
-                pending = True
-                continue
-            _, text = self.cache.get(snap)
             try:
+                while not self._answers.empty():
+                    self._answer(*self._answers.get_nowait())
+                snap = self.loop.snapshot
+                if snap is last:
+                    continue
+                snap_news = news(snap)
+                hold = last_sent + ROUTINE_EVERY - time.perf_counter()
+                if snap_news == last_news and hold > 0:
+                    self.wake.wait(hold)  # a newer snapshot (perhaps with news) ends the wait early
+                    pending = True
+                    continue
+                _, text = self.cache.get(snap)
                 self.outbox.send(("state", *_pack(snap, text), self.loop.stats()), snap.workspace)
             except OSError:  # the server is gone: the command reader sees it too and ends the process
                 return
@@ -213,17 +236,6 @@ def serve_loop(
     loop.start()
     outbox.send(("ready", loop.started, simulation.config))
 
-    def answer_to(ident: int) -> Callable[[Future[Snapshot]], None]:
-        return lambda future: answer(ident, future)
-
-    def answer(ident: int, future: Future[Snapshot]) -> None:
-        try:
-            snap = future.result()
-        except BaseException as exc:  # LoopStateError, UVMSError, a cancellation: re-raised in the server
-            outbox.send(("done", ident, exc, None, simulation.config))
-            return
-        outbox.send(("done", ident, None, _pack(snap, cache.get(snap)[1]), simulation.config), snap.workspace)
-
     try:
         while True:
             try:
@@ -236,10 +248,10 @@ def serve_loop(
             elif kind == "stop":
                 channel.stop()
             elif kind == "estop":
-                loop.set_estop(True).add_done_callback(answer_to(message[1]))
+                loop.set_estop(True).add_done_callback(publisher.answer_to(message[1]))
             elif kind == "do":
                 _, ident, name, args = message
-                getattr(loop, name)(*args).add_done_callback(answer_to(ident))
+                getattr(loop, name)(*args).add_done_callback(publisher.answer_to(ident))
             elif kind == "quit":
                 break
     finally:
