@@ -107,8 +107,8 @@ def create_app(
 
     The HTTP side answers at once: ``/api/health`` tells how far the start is, the pages load,
     every other route but ``/api/state/fields`` is a 503 until the loop runs (``server.startup``).
-    The loop runs in a process started with multiprocessing's ``spawn``, which imports the main
-    module again: a script that creates the app keeps its top level under
+    The loop runs in a process started by multiprocessing's fork server (``spawn`` on Windows),
+    which imports the main module again: a script that creates the app keeps its top level under
     ``if __name__ == "__main__":``.
 
     Args:

@@ -17,9 +17,9 @@ seconds, and prints one line per case with the goal beside each figure:
   the machine's, not the server's;
 * the loop rate achieved over the whole run against its target, and the overruns;
 * the tick compute time (the loop's own statistics, last 1024 ticks) and the server's memory: the
-  RSS of all its processes (the server, its loop process, multiprocessing's resource tracker)
-  added up, which counts the libraries they share once per process, and their PSS, which counts
-  a shared page once in all;
+  RSS of all its processes (the server, its loop process and the fork server it was forked from,
+  multiprocessing's resource tracker) added up, which counts the libraries and the copy-on-write
+  pages they share once per process, and their PSS, which counts a shared page once in all;
 * the start: from launching ``uvms serve`` to the first answer of ``/api/health`` and to the loop
   running ("ready, the loop runs"), cold (``NUMBA_CACHE_DIR`` an empty folder and no bytecode
   yet, as a new user's first start) and warm (the start after it), with the CPU time of the
@@ -111,7 +111,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def _server_tree(pid: int) -> dict[int, str]:
-    """The server's processes, pid -> role: itself, its loop process, multiprocessing's resource tracker.
+    """The server's processes, pid -> role: itself, its loop process (and the fork server it came from), the tracker.
 
     The kernel-compiling helper of a first start (``uvms._numba_cache``) is left out: it is not the
     server's own work and ends once it compiled.
@@ -134,9 +134,12 @@ def _server_tree(pid: int) -> dict[int, str]:
                 continue
             if "uvms._numba_cache" in cmdline:
                 continue
-            tree[child] = (
-                "loop process" if "spawn_main" in cmdline else "tracker" if "resource_tracker" in cmdline else "other"
-            )
+            if "forkserver" in cmdline:  # the fork server, and the loop process forked from it
+                tree[child] = "loop process" if tree[parent] == "fork server" else "fork server"
+            elif "spawn_main" in cmdline:
+                tree[child] = "loop process"
+            else:
+                tree[child] = "tracker" if "resource_tracker" in cmdline else "other"
             todo.append(child)
     return tree
 

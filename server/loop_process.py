@@ -8,7 +8,7 @@ scene's drawing. Here the loop process owns the :class:`uvms.Simulation` and its
 :class:`~server.loop.RealTimeLoop` (unchanged: pacing, the command channel, the e-stop lane), and
 the server process only moves messages.
 
-The two pipes (``multiprocessing``, ``spawn``; one each way, so neither side ever reads and
+The two pipes (``multiprocessing``; one each way, so neither side ever reads and
 writes the same one from two threads):
 
 * server -> loop: the pilot's twist (latest wins on the loop side, as before), zeroing it, the
@@ -283,6 +283,21 @@ class CommandLink:
         self._send(("stop",))
 
 
+def _context() -> Any:
+    """Where a loop process comes from: forked from a clean server process that imported the library once.
+
+    ``forkserver``: its server is started (like ``spawn``, a fresh interpreter: no threads, no
+    state of this process) the first time and imports the loop's modules; each loop process is
+    then a fork of it, with nothing to import. A process that starts several servers (the tests)
+    pays for the imports once. ``spawn`` where there is no fork (Windows).
+    """
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["server.loop_process", "server.loop", "server.channel", "server.state", "uvms"])
+    return ctx
+
+
 class LoopProcess:
     """The real-time loop in its own process, as the server uses it (the API of :class:`~server.loop.RealTimeLoop`).
 
@@ -299,7 +314,7 @@ class LoopProcess:
         self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] | None = None,
         compiling: Any = None,
     ) -> None:  # fmt: skip
-        ctx = multiprocessing.get_context("spawn")
+        ctx = _context()
         self._commands_in, self._commands = ctx.Pipe(duplex=False)
         self._states, self._states_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
