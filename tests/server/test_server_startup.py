@@ -1,17 +1,41 @@
-"""A first start: the page and /api/health answer while the kernels compile (an empty NUMBA_CACHE_DIR).
+"""A start with kernels to compile: the page and /api/health answer meanwhile, and then the loop runs.
 
 No timing is asserted (the goals, 5 s to the first answer and 30 s to a live loop, live in
 ``uvms bench server`` and the README): only that the server answers, says what it is doing,
-and then runs.
+and then runs. The server gets a copy of this run's kernel cache without the closed loop's own
+kernels (``period``, ``smc``, ``integrator``): the start goes through every phase of a first
+start, compiling what the loop needs first, in a fraction of the CPU a whole first start takes
+(about 90 s of the suite's budget). With no cache yet (the test run alone on a new machine) it
+is a whole first start.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
 import httpx
 from test_server_helpers import served
+
+from uvms._numba_cache import configure
+
+# the closed loop's own kernels, left out of the copied cache so that the start compiles them
+LOOP_KERNELS = ("period.*", "smc.*", "integrator.*")
+
+
+def _cache_to_compile(tmp_path: Path) -> Path:
+    """A kernel cache with the loop's kernels missing: a copy of this run's, or an empty one."""
+    cache = tmp_path / "numba-cache"
+    warm = Path(configure())
+    if warm.is_dir():
+        shutil.copytree(warm, cache)
+        for pattern in LOOP_KERNELS:
+            for f in cache.glob(f"*/{pattern}"):
+                f.unlink()
+    else:
+        cache.mkdir()
+    return cache
 
 # a whole first start's compilation: about a minute on two idle cores, several on a shared, busy
 # machine (a timeout of the test, not a goal: those are in `uvms bench server`)
@@ -19,12 +43,11 @@ COLD_STARTUP = 900.0
 
 
 def test_the_page_and_health_answer_while_the_kernels_compile(tmp_path: Path) -> None:
-    cache = tmp_path / "numba-cache"
-    cache.mkdir()
+    cache = _cache_to_compile(tmp_path)
     with served(tmp_path / "runs", env={"NUMBA_CACHE_DIR": str(cache)}, ready=False) as run:
         http = httpx.Client(base_url=run.base, timeout=60.0)
         h = http.get("/api/health").json()
-        assert h["status"] == "starting", h  # kernels to compile: an empty cache takes a while
+        assert h["status"] == "starting", h  # the loop's kernels to compile first
         assert h["loop_alive"] is False and h["startup"]["phase"]
         page = http.get("/")
         assert page.status_code == 200 and "uvms pilot console" in page.text
