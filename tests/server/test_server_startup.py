@@ -37,6 +37,7 @@ def _cache_to_compile(tmp_path: Path) -> Path:
         cache.mkdir()
     return cache
 
+
 # a whole first start's compilation: about a minute on two idle cores, several on a shared, busy
 # machine (a timeout of the test, not a goal: those are in `uvms bench server`)
 COLD_STARTUP = 900.0
