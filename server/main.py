@@ -6,13 +6,15 @@ import argparse
 import logging
 import socket
 import time
-from typing import TYPE_CHECKING
 
-from server.loop_process import LoopProcess
+import uvicorn
+
+from server.app import create_app
+from server.guard import MAX_BODY
+from server.services import Services
 from server.settings import Settings
 
-if TYPE_CHECKING:
-    from server.services import Services
+WS_MAX_MESSAGE = MAX_BODY  # bytes: a WebSocket message is bounded like a request body
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -43,14 +45,6 @@ def serve(args: argparse.Namespace) -> int:
     settings = settings.model_copy(update={"port": sock.getsockname()[1]})
 
     began = time.perf_counter()
-    # first thing: the loop process imports the library and builds the simulation while this
-    # process imports the web stack (two cores, two interpreters)
-    loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
-    loop.start()
-    import uvicorn
-
-    from server.app import create_app
-    from server.guard import MAX_BODY
 
     def say(line: str) -> None:
         print(line, flush=True)
@@ -63,8 +57,7 @@ def serve(args: argparse.Namespace) -> int:
         say(f"uvms serve: ready, the loop runs (started in {time.perf_counter() - began:.1f} s)")
 
     config = uvicorn.Config(
-        create_app(settings, on_ready=announce, say=say, loop=loop), log_level="warning",
-        ws_max_size=MAX_BODY,  # bytes: a WebSocket message is bounded like a request body
+        create_app(settings, on_ready=announce, say=say), log_level="warning", ws_max_size=WS_MAX_MESSAGE,
         server_header=False,
         # a state message is ~3 kB of JSON sent up to 60 times a second to every subscriber:
         # deflating it once per subscriber cost more CPU than sending it (loopback and LAN)
