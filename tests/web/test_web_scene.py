@@ -7,9 +7,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
-from test_server_helpers import served
+from test_server_helpers import API_KEY, bearer, served
 
 import uvms
 
@@ -27,7 +28,12 @@ SCENE_WIDTH = 940  # px of a 1280 px page left of viser's panel
 @pytest.fixture(scope="module")
 def scene_page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     toml = uvms.load_model().export(tmp_path_factory.mktemp("model"))
-    with served(tmp_path_factory.mktemp("runs"), args=("--model", str(toml))) as run, sync_api.sync_playwright() as p:
+    runs, env = tmp_path_factory.mktemp("runs"), {"UVMS_API_KEY": API_KEY}
+    with served(runs, env=env, args=("--model", str(toml))) as run, sync_api.sync_playwright() as p:
+        # paused at its start pose: the current would carry the vehicle off the view while a slow
+        # machine loads the page, and what is tested is the drawing, not the station keeping
+        r = httpx.post(f"{run.base}/api/sim/pause", headers=bearer(API_KEY), timeout=60.0)
+        assert r.status_code == 200, r.text
         browser = p.chromium.launch(
             executable_path=str(CHROMIUM), headless=True, args=["--no-sandbox", "--disable-gpu"]
         )
