@@ -1,4 +1,4 @@
-"""The FastAPI application: its lifespan owns the loop thread, the viser scene and the run store."""
+"""The FastAPI application: its lifespan owns the loop process, the viser scene and the run store."""
 
 from __future__ import annotations
 
@@ -7,52 +7,65 @@ import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
-import numpy as np
 from fastapi import FastAPI
 
 from server import errors
 from server.auth import check_control
-from server.channel import CommandChannel
 from server.guard import Guard
 from server.lease import Lease
-from server.loop import RealTimeLoop
+from server.loop_process import LoopProcess
 from server.routes import control, pages, results, runs, sim, state, teleop
 from server.runs import RunManager
 from server.services import Services
 from server.settings import Settings
-from server.startup import Startup
+from server.startup import KernelWatch, Startup, plant_cached
 from server.state import SnapshotHub, StateCache
-from uvms import ControlConfig, Simulation, load_model
+from uvms import load_model
 
 log = logging.getLogger(__name__)
 
 
-def build_services(settings: Settings, phase: Callable[[str], None] = lambda _: None) -> Services:
-    """The simulation and its loop, the run store and the scene (if enabled), all started.
+def build_services(
+    settings: Settings, phase: Callable[[str], None] = lambda _: None, watch: KernelWatch | None = None,
+    loop: LoopProcess | None = None,
+) -> Services:  # fmt: skip
+    """The loop process, the run store and the scene (if enabled), all started.
 
     Args:
         settings: the server's settings.
         phase: told what is being done now, in words (the start's progress).
+        watch: told of each kernel the loop process compiles.
+        loop: the loop process of these settings, started already (``uvms serve`` starts it
+            first thing); default: started here.
     """
-    phase("loading the model")
-    model = load_model(settings.model)
-    config = ControlConfig.of_model(model).replace(dt=settings.control_period)
-    phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
-    simulation = Simulation(model, config)
-    phase("compiling the closed loop's step (first start only)")
-    # the first step loads or compiles its kernels: pay for it before the clock starts
-    simulation.step()
-    simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
-    simulation.reset()
-    channel = CommandChannel(settings.deadman)
-    loop = RealTimeLoop(simulation, channel)
+    if loop is None:
+        phase("starting the simulation loop process")
+        loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
+        loop.start()
+    loop.report_to(phase, watch)
+    try:
+        return _services_around(settings, loop, phase)
+    except BaseException:
+        loop.stop()  # a start that failed half-way leaves no loop process behind
+        raise
+
+
+def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
+    """The rest of the services around a started loop process."""
+    # this process's copy of the model (the scene, the settings' sizes) runs some of the kernels
+    # (its body terms): loaded meanwhile if they are cached, else once the loop process compiled
+    # them (compiling them twice at once, on two cores with the loop process's own, cost a cold
+    # start tens of seconds)
+    model = load_model(settings.model) if plant_cached() else None
+    if settings.viser:
+        import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
+    loop.wait_ready()
+    if model is None:
+        model = load_model(settings.model)
     svc = Services(
-        settings=settings, loop=loop, channel=channel, lease=Lease(settings.lease_idle), cache=StateCache(loop),
-        hub=SnapshotHub(loop), default_config=simulation.config,
+        settings=settings, model=model, loop=loop, channel=loop.channel, lease=Lease(settings.lease_idle),
+        cache=StateCache(loop), hub=SnapshotHub(loop), default_config=loop.config,
     )  # fmt: skip
-    svc.cache.get()  # compiles the W_s distance kernel now, not under the first client (GIL held)
-    phase("starting the loop")
-    loop.start()
     svc.runs = RunManager(settings.runs_dir, settings.max_queued_runs, settings.run_workers)
     svc.runs.start()
     if settings.viser:
@@ -88,16 +101,21 @@ def create_app(
     settings: Settings | None = None,
     on_ready: Callable[[Services], None] | None = None,
     say: Callable[[str], None] | None = None,
+    loop: LoopProcess | None = None,
 ) -> FastAPI:
     """The app; its services start in the background when the lifespan is entered (``with TestClient(app)``, uvicorn).
 
     The HTTP side answers at once: ``/api/health`` tells how far the start is, the pages load,
     every other route but ``/api/state/fields`` is a 503 until the loop runs (``server.startup``).
+    The loop runs in a process started by multiprocessing's fork server (``spawn`` on Windows),
+    which imports the main module again: a script that creates the app keeps its top level under
+    ``if __name__ == "__main__":``.
 
     Args:
         settings: default: from the environment.
         on_ready: called once the services are up (``uvms serve`` prints its URLs there).
         say: prints the start's progress (``uvms serve``: the terminal).
+        loop: the loop process, started already (default: the lifespan starts one).
     """
     settings = settings or Settings.from_sources()
 
@@ -115,8 +133,8 @@ def create_app(
             aio.call_soon_threadsafe(publish)
 
         startup = Startup(
-            lambda phase: build_services(settings, phase), ready, say, helper=settings.compile_helper,
-            model=None if settings.model is None else str(settings.model),
+            lambda phase, watch: build_services(settings, phase, watch, loop), ready, say,
+            helper=settings.compile_helper, model=None if settings.model is None else str(settings.model),
         )  # fmt: skip
         app.state.startup = startup
         startup.start()

@@ -11,14 +11,21 @@ seconds, and prints one line per case with the goal beside each figure:
   server received it), server -> state (until a published state used it, on the server's own
   clock: ``wall - command_wall``), state -> client (until the subscriber had it). The first and
   last leg need the two clocks related: estimated from the acks' ``received``/``answered`` (the
-  round trip with the least delay, NTP-style); their sum is exact, as is the middle leg;
+  round trip with the least delay, NTP-style); their sum is exact, as is the middle leg. Beside
+  the last leg, how late the clients' own event loop woke for a timer (``LAG_PROBE``): a state
+  already in the client's socket waits that long, a share of the leg that is the clients' and
+  the machine's, not the server's;
 * the loop rate achieved over the whole run against its target, and the overruns;
-* the tick compute time (the loop's own statistics, last 1024 ticks) and the server's RSS;
+* the tick compute time (the loop's own statistics, last 1024 ticks) and the server's memory: the
+  RSS of all its processes (the server, its loop process and the fork server it was forked from,
+  multiprocessing's resource tracker) added up, which counts the libraries and the copy-on-write
+  pages they share once per process, and their PSS, which counts a shared page once in all;
 * the start: from launching ``uvms serve`` to the first answer of ``/api/health`` and to the loop
-  running ("ready, the loop runs"), warm (the kernel cache filled) and cold (``NUMBA_CACHE_DIR``
-  an empty folder, as a new user's first start), with the server's own CPU time until ready (the
-  kernel-compiling helper process not included), which the load of other processes changes less
-  than the wall time.
+  running ("ready, the loop runs"), cold (``NUMBA_CACHE_DIR`` an empty folder and no bytecode
+  yet, as a new user's first start) and warm (the start after it), with the CPU time of the
+  server's processes until ready (the kernel-compiling helper process not included), which the
+  load of other processes changes less than the wall time; and the warm start once more without
+  bytecode (PYTHONDONTWRITEBYTECODE, as this sandbox sets it), to show that cost.
 
 The clients run in this process, the server in its own, both on this machine: on a small machine
 they compete for the same cores, which is the honest setting for a pilot's laptop. The
@@ -52,6 +59,10 @@ GOAL_RATE_ERROR = 0.01
 GOAL_RSS_MB = 400.0
 GOAL_HEALTH_S = 5.0  # first answer of /api/health, warm or cold
 GOAL_LIVE_S = {"warm": 3.0, "cold": 30.0}  # the loop runs
+# The clients' event loop checks how late it wakes for a timer this often [s]: a state that
+# reached the client's socket waits as long for it, so this is the client's (and the machine's)
+# share of the state -> client leg, not the server's.
+LAG_PROBE = 0.005
 
 
 class _Seen(msgspec.Struct):
@@ -99,15 +110,73 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def time_start(cold: bool, root: str | None = None) -> tuple[float, float, float]:
+def _server_tree(pid: int) -> dict[int, str]:
+    """The server's processes, pid -> role: itself, its loop process (and the fork server it came from), the tracker.
+
+    The kernel-compiling helper of a first start (``uvms._numba_cache``) is left out: it is not the
+    server's own work and ends once it compiled.
+    """
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parents[int(stat.parent.name)] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError):
+            continue  # it ended meanwhile
+    tree, todo = {pid: "server"}, [pid]
+    while todo:
+        parent = todo.pop()
+        for child, ppid in parents.items():
+            if ppid != parent or child in tree:
+                continue
+            try:
+                cmdline = Path(f"/proc/{child}/cmdline").read_bytes().decode(errors="replace")
+            except OSError:
+                continue
+            if "uvms._numba_cache" in cmdline:
+                continue
+            if "forkserver" in cmdline:  # the fork server, and the loop process forked from it
+                tree[child] = "loop process" if tree[parent] == "fork server" else "fork server"
+            elif "spawn_main" in cmdline:
+                tree[child] = "loop process"
+            else:
+                tree[child] = "tracker" if "resource_tracker" in cmdline else "other"
+            todo.append(child)
+    return tree
+
+
+def _tree_cpu_s(pid: int) -> float:
+    """CPU time of the server's processes so far [s]."""
+    total = 0.0
+    for p in _server_tree(pid):
+        try:
+            total += _cpu_s(p)
+        except OSError:
+            continue
+    return total
+
+
+def time_start(cold: bool, pycache: str, bytecode: bool = True, root: str | None = None) -> tuple[float, float, float]:
     """Start ``uvms serve`` once: (first /api/health answer, loop running, server CPU until then) [s].
 
-    ``cold``: with an empty kernel cache (``NUMBA_CACHE_DIR`` a fresh folder).
+    Args:
+        cold: with an empty kernel cache (``NUMBA_CACHE_DIR`` a fresh folder).
+        pycache: the folder of Python's bytecode for this start (``PYTHONPYCACHEPREFIX``): the
+            bytecode of the files in the tree and the environment is neither read from nor written
+            beside them, so a start sees exactly what the earlier starts with the same folder wrote.
+        bytecode: Python writes bytecode (a user's machine); without, as in a sandbox that sets
+            PYTHONDONTWRITEBYTECODE, every start compiles every module it imports again.
+        root: the source tree of the server (default: this one).
     """
     import httpx
 
     with tempfile.TemporaryDirectory(prefix="uvms-bench-") as folder:
-        env = {**os.environ, "UVMS_RUNS_DIR": str(Path(folder) / "runs"), "PYTHONUNBUFFERED": "1"}
+        env = {
+            **os.environ, "UVMS_RUNS_DIR": str(Path(folder) / "runs"), "PYTHONUNBUFFERED": "1",
+            "PYTHONPYCACHEPREFIX": pycache,
+        }  # fmt: skip
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        if not bytecode:
+            env["PYTHONDONTWRITEBYTECODE"] = "1"
         if cold:
             env["NUMBA_CACHE_DIR"] = str(Path(folder) / "numba")
             Path(env["NUMBA_CACHE_DIR"]).mkdir()
@@ -134,7 +203,7 @@ def time_start(cold: bool, root: str | None = None) -> tuple[float, float, float
                 if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
                     threading.Thread(target=poll, args=(m.group(1),), daemon=True).start()
                 if "ready, the loop runs" in line:
-                    live, cpu = time.perf_counter() - began, _cpu_s(proc.pid)
+                    live, cpu = time.perf_counter() - began, _tree_cpu_s(proc.pid)
                     break
             else:
                 raise RuntimeError("uvms serve ended before its loop ran")
@@ -147,27 +216,61 @@ def time_start(cold: bool, root: str | None = None) -> tuple[float, float, float
 
 
 def startup_lines(root: str | None = None) -> list[str]:
-    """One line per start (warm, then cold) with the goals beside the figures."""
-    time_start(False, root)  # fills this tree's kernel cache (and Python's bytecode) if it is not yet
+    """One line per start with the goals beside the figures.
+
+    Cold is a new user's first start (no kernel cache, no bytecode yet; it writes both), warm the
+    start after it. A third start shows what the same warm start costs where Python writes no
+    bytecode (this sandbox sets PYTHONDONTWRITEBYTECODE): not a user's case, but a real cost to see.
+    """
     lines = []
-    for kind in ("warm", "cold"):
-        health, live, cpu = time_start(kind == "cold", root)
-        ok_h = "ok" if health <= GOAL_HEALTH_S else "MISSED"
-        ok_l = "ok" if live <= GOAL_LIVE_S[kind] else "MISSED"
-        lines.append(
-            f"server start, {kind}: /api/health answers at {health:.1f} s (goal <= {GOAL_HEALTH_S:.0f} s: {ok_h}), "
-            f"the loop runs at {live:.1f} s (goal <= {GOAL_LIVE_S[kind]:.0f} s: {ok_l}); server CPU until then "
-            f"{cpu:.1f} s"
-        )
+    with tempfile.TemporaryDirectory(prefix="uvms-bench-pyc-") as pycache:
+        time_start(False, pycache, True, root)  # fills this tree's kernel cache if it is not yet
+        with tempfile.TemporaryDirectory(prefix="uvms-bench-pyc-") as fresh, tempfile.TemporaryDirectory() as empty:
+            starts = [
+                ("cold", True, fresh, True), ("warm", False, fresh, True), ("warm, no bytecode", False, empty, False),
+            ]  # fmt: skip
+            for kind, cold, folder, bytecode in starts:
+                health, live, cpu = time_start(cold, folder, bytecode, root)
+                goal = GOAL_LIVE_S["cold" if cold else "warm"]
+                ok_h = "ok" if health <= GOAL_HEALTH_S else "MISSED"
+                ok_l = "ok" if live <= goal else "MISSED"
+                lines.append(
+                    f"server start, {kind}: /api/health answers at {health:.1f} s (goal <= {GOAL_HEALTH_S:.0f} s: "
+                    f"{ok_h}), the loop runs at {live:.1f} s (goal <= {goal:.0f} s: {ok_l}); server CPU until "
+                    f"then {cpu:.1f} s"
+                )
     return lines
 
 
-def _rss_mb(pid: int) -> float:
-    """Resident set size of a process [MB] (Linux /proc)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return math.nan
+def _memory_mb(pid: int) -> tuple[float, float]:
+    """(resident set size, proportional set size) of a process [MB] (Linux /proc).
+
+    The PSS shares each page among the processes that map it (the libraries two Python processes
+    both load count half in each), so the PSS of a group of processes adds up to their memory.
+    """
+    values = {}
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key in ("Rss", "Pss"):
+            values[key] = int(rest.split()[0]) / 1024.0
+    return values.get("Rss", math.nan), values.get("Pss", math.nan)
+
+
+def _memory(pid: int) -> str:
+    """The server's memory, all its processes together and each ("RSS 420 MB, PSS 380 MB (server ...)")."""
+    parts: dict[str, tuple[float, float]] = {}
+    for p, role in _server_tree(pid).items():
+        try:
+            rss, pss = _memory_mb(p)
+        except OSError:
+            continue
+        old = parts.get(role, (0.0, 0.0))
+        parts[role] = (old[0] + rss, old[1] + pss)
+    rss = sum(r for r, _ in parts.values())
+    pss = sum(p for _, p in parts.values())
+    ok = "ok" if rss < GOAL_RSS_MB else "MISSED"
+    each = " + ".join(f"{role} {r:.0f}/{p:.0f}" for role, (r, p) in parts.items())
+    return f"RSS {rss:.0f} MB (goal < {GOAL_RSS_MB:.0f} MB: {ok}), PSS {pss:.0f} MB; RSS/PSS {each}"
 
 
 async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
@@ -185,6 +288,13 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
         used: dict[int, float] = {}  # seq -> server time of the first state that used it [server s]
         samples: list[tuple[int, float]] = []  # (seq, when a subscriber had the first state with it)
         stop = asyncio.Event()
+        lags: list[float] = []  # how late the clients' own event loop woke for a timer [s]
+
+        async def probe() -> None:
+            while not stop.is_set():
+                due = time.perf_counter() + LAG_PROBE
+                await asyncio.sleep(LAG_PROBE)
+                lags.append(time.perf_counter() - due)
 
         async def pilot() -> None:
             async with connect(f"{ws_base}/api/teleop/ws?token={token}") as ws:
@@ -229,7 +339,8 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
 
         before = (await http.get("/api/state")).json()
         wall0 = time.perf_counter()
-        tasks = [asyncio.create_task(pilot())] + [asyncio.create_task(subscriber()) for _ in range(subscribers)]
+        tasks = [asyncio.create_task(pilot()), asyncio.create_task(probe())]
+        tasks += [asyncio.create_task(subscriber()) for _ in range(subscribers)]
         await asyncio.sleep(duration)
         after = (await http.get("/api/state")).json()
         wall = time.perf_counter() - wall0
@@ -239,7 +350,7 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
             task.cancel()
     return {
         "before": before, "after": after, "wall": wall, "commands": len(sent), "sent": sent, "acks": acks,
-        "received": received, "used": used, "samples": samples,
+        "received": received, "used": used, "samples": samples, "lags": np.array(lags) * 1e3,
     }  # fmt: skip
 
 
@@ -272,7 +383,7 @@ def _one(period: float, subscribers: int, goal_ms: float, duration: float, root:
         try:
             time.sleep(2.0)  # let the loop settle after start-up
             r = asyncio.run(_load(base, duration, subscribers))
-            rss = _rss_mb(proc.pid)
+            memory = _memory(proc.pid)
         finally:
             proc.terminate()
             proc.wait(30)
@@ -298,14 +409,14 @@ def _one(period: float, subscribers: int, goal_ms: float, duration: float, root:
             f"server {case}: legs p50/p99: pilot -> server {_pct(legs['pilot_server'], 50):.1f}/"
             f"{_pct(legs['pilot_server'], 99):.1f} ms, server -> state {_pct(legs['server_state'], 50):.1f}/"
             f"{_pct(legs['server_state'], 99):.1f} ms, state -> client {_pct(legs['state_client'], 50):.1f}/"
-            f"{_pct(legs['state_client'], 99):.1f} ms"
+            f"{_pct(legs['state_client'], 99):.1f} ms (of which the clients' own event loop was late to wake "
+            f"{_pct(r['lags'], 50):.1f}/{_pct(r['lags'], 99):.1f} ms)"
         )
     ok = "ok" if error <= GOAL_RATE_ERROR else "MISSED"
     lines += [
         f"server {case}: loop {rate:.2f} Hz vs {target:.0f} Hz ({100 * error:.2f} % off, goal <= "
         f"{100 * GOAL_RATE_ERROR:.0f} %: {ok}), {overruns} overruns in {wall:.0f} s; tick p50 "
-        f"{after['loop']['tick_p50_ms']:.2f} ms, p99 {after['loop']['tick_p99_ms']:.2f} ms; RSS {rss:.0f} MB "
-        f"(goal < {GOAL_RSS_MB:.0f} MB)",
+        f"{after['loop']['tick_p50_ms']:.2f} ms, p99 {after['loop']['tick_p99_ms']:.2f} ms; {memory}",
     ]
     return lines
 

@@ -12,7 +12,7 @@ import logging
 
 import foxglove
 
-from server.loop import RealTimeLoop
+from server.loop_process import LoopProcess
 from server.reader import SnapshotReader
 from uvms.model import Model
 from uvms.scenario.mcap import FoxgloveLog, log_telemetry
@@ -32,7 +32,7 @@ class FoxgloveBridge(SnapshotReader):
         host, port: where the Foxglove server listens (port 0: any free port).
     """
 
-    def __init__(self, loop: RealTimeLoop, model: Model, host: str, port: int) -> None:
+    def __init__(self, loop: LoopProcess, model: Model, host: str, port: int) -> None:
         self.loop = loop
         self._context = foxglove.Context()
         self._log = FoxgloveLog(model, self._context)

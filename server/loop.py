@@ -1,5 +1,8 @@
 """The real-time loop: one thread that steps the simulation at its control period, paced on wall time.
 
+It runs in the loop process (``server.loop_process``), which owns the simulation; the server's
+process reaches it only through that module's pipes.
+
 Pacing (as in MuJoCo's viewer and loop-rate-limiters): tick k is due at an absolute deadline
 ``start + k * period`` on ``time.perf_counter``, with ``period = dt / speed``, so small wake-up
 jitter never accumulates and sim time follows wall time. A tick that starts a whole period late
@@ -69,6 +72,8 @@ class Snapshot:
         speed: sim seconds per wall second (None: as fast as possible).
         workspace: the W_s in use (for signed distances; read-only).
         published: ``time.perf_counter()`` when it was published.
+        wire: its state JSON as the loop process encoded it (``server.loop_process``; empty: not
+            encoded yet, ``server.state.StateCache`` builds it).
     """
 
     tick: int
@@ -83,6 +88,7 @@ class Snapshot:
     speed: float | None
     workspace: Workspace
     published: float
+    wire: str = ""
 
 
 class LoopStatistics(NamedTuple):
@@ -261,6 +267,11 @@ class RealTimeLoop:
         self._listeners.append(callback)
 
     # -- what others read -------------------------------------------------------------------------
+    @property
+    def config(self) -> ControlConfig:
+        """The settings in force (frozen: safe to read from any thread)."""
+        return self.sim.config
+
     @property
     def snapshot(self) -> Snapshot:
         """The latest published snapshot (a plain attribute read: atomic)."""

@@ -6,15 +6,13 @@ import argparse
 import logging
 import socket
 import time
+from typing import TYPE_CHECKING
 
-import uvicorn
-
-from server.app import create_app
-from server.guard import MAX_BODY
-from server.services import Services
+from server.loop_process import LoopProcess
 from server.settings import Settings
 
-WS_MAX_MESSAGE = MAX_BODY  # bytes: a WebSocket message is bounded like a request body
+if TYPE_CHECKING:
+    from server.services import Services
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -45,6 +43,14 @@ def serve(args: argparse.Namespace) -> int:
     settings = settings.model_copy(update={"port": sock.getsockname()[1]})
 
     began = time.perf_counter()
+    # first thing: the loop process imports the library and builds the simulation while this
+    # process imports the web stack (two cores, two interpreters)
+    loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
+    loop.start()
+    import uvicorn
+
+    from server.app import create_app
+    from server.guard import MAX_BODY
 
     def say(line: str) -> None:
         print(line, flush=True)
@@ -57,7 +63,8 @@ def serve(args: argparse.Namespace) -> int:
         say(f"uvms serve: ready, the loop runs (started in {time.perf_counter() - began:.1f} s)")
 
     config = uvicorn.Config(
-        create_app(settings, on_ready=announce, say=say), log_level="warning", ws_max_size=WS_MAX_MESSAGE,
+        create_app(settings, on_ready=announce, say=say, loop=loop), log_level="warning",
+        ws_max_size=MAX_BODY,  # bytes: a WebSocket message is bounded like a request body
         server_header=False,
         # a state message is ~3 kB of JSON sent up to 60 times a second to every subscriber:
         # deflating it once per subscriber cost more CPU than sending it (loopback and LAN)

@@ -38,7 +38,8 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from server.auth import AccessError
-from server.loop import RealTimeLoop, Snapshot
+from server.loop import Snapshot
+from server.loop_process import LoopProcess
 from server.models import MAX_CURRENT_SPEED
 from server.reader import SnapshotReader
 from uvms import Model
@@ -109,7 +110,7 @@ class Scene(SnapshotReader):
         authorize: checks a credential typed into the panel (the lease token or the API key).
     """
 
-    def __init__(self, loop: RealTimeLoop, model: Model, host: str, port: int, authorize: Authorize) -> None:
+    def __init__(self, loop: LoopProcess, model: Model, host: str, port: int, authorize: Authorize) -> None:
         self.loop = loop
         self.model = model
         self.authorize = authorize

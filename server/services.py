@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from fastapi import HTTPException, Request, WebSocket, WebSocketException
 
-from server.channel import CommandChannel
 from server.lease import Lease
-from server.loop import LoopStateError, RealTimeLoop
+from server.loop import LoopStateError
+from server.loop_process import CommandLink, LoopProcess, LoopProcessGone
 from server.models import ErrorResponse
 from server.settings import Settings
 from server.state import SnapshotHub, StateCache
-from uvms import ControlConfig
+from uvms import ControlConfig, Model
 from uvms.errors import UVMSError
 
 if TYPE_CHECKING:
@@ -35,8 +35,9 @@ class Services:
     """Everything the routes use, built and torn down by the lifespan."""
 
     settings: Settings
-    loop: RealTimeLoop
-    channel: CommandChannel
+    model: Model  # this process's copy of the simulated model (the loop process has its own)
+    loop: LoopProcess
+    channel: CommandLink
     lease: Lease
     cache: StateCache
     hub: SnapshotHub
@@ -106,10 +107,12 @@ async def await_action(future: Future[T], loc: list[str | int] | None = None) ->
 
     Raises:
         HTTPException: 409 if the loop's state forbids the action, 422 for a library input error
-            (located under ``loc``), 503 if the loop did not answer in time.
+            (located under ``loc``), 503 if the loop did not answer in time or its process ended.
     """
     try:
         return await asyncio.wait_for(asyncio.wrap_future(future), ACTION_TIMEOUT)
+    except LoopProcessGone as exc:
+        raise HTTPException(503, detail=str(exc)) from None
     except LoopStateError as exc:
         raise HTTPException(409, detail=str(exc)) from None
     except UVMSError as exc:

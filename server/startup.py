@@ -56,7 +56,7 @@ class KernelWatch:
 
         class _Listener(event.Listener):
             def on_start(self, ev: Any) -> None:
-                watch.started(_name(ev))
+                watch.started(compiled_name(ev))
 
             def on_end(self, ev: Any) -> None:
                 watch.ended()
@@ -89,7 +89,8 @@ class KernelWatch:
         self._on_change()
 
 
-def _name(ev: Any) -> str:
+def compiled_name(ev: Any) -> str:
+    """The qualified name of the function a numba compile event is about."""
     func = getattr(ev.data.get("dispatcher"), "py_func", None)
     return f"{func.__module__}.{func.__qualname__}" if func is not None else "?"
 
@@ -98,7 +99,8 @@ class Startup:
     """Builds the services in a thread and reports how far it is.
 
     Args:
-        build: builds and starts the services; called with ``phase(text)`` to report a new phase.
+        build: builds and starts the services; called with ``phase(text)`` to report a new phase
+            and the :class:`KernelWatch` (told of compilations in other processes).
         ready: called with the services once they are up (in the build thread).
         say: prints a progress line (the terminal; None: quiet).
         helper: start the helper process that compiles the plant's kernels when they are not cached.
@@ -107,7 +109,7 @@ class Startup:
 
     def __init__(
         self,
-        build: Callable[[Callable[[str], None]], Any],
+        build: Callable[[Callable[[str], None], KernelWatch], Any],
         ready: Callable[[Any], None],
         say: Callable[[str], None] | None = None,
         helper: bool = True,
@@ -141,7 +143,7 @@ class Startup:
         """Begin in the background."""
         self._began = time.perf_counter()
         self.watch.install()
-        if self._helper_wanted and not _plant_cached():
+        if self._helper_wanted and not plant_cached():
             self._start_helper()
         self._thread.start()
 
@@ -160,7 +162,7 @@ class Startup:
 
     def _run(self) -> None:
         try:
-            svc = self._build(self._phase)
+            svc = self._build(self._phase, self.watch)
         except Exception as exc:  # shown on /api/health and the terminal; the HTTP side stays up
             log.exception("the simulator failed to start")
             self._progress.error = f"{type(exc).__name__}: {exc}"
@@ -208,7 +210,7 @@ class Startup:
         self._say(f"uvms serve: {s.phase}{kernels}{current}, {s.elapsed:.0f} s")
 
 
-def _plant_cached() -> bool:
+def plant_cached() -> bool:
     """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
     import os
     from pathlib import Path

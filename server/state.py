@@ -1,9 +1,10 @@
 """From loop snapshots to the state payload, and the fan-out of new snapshots to WebSocket subscribers.
 
-The hot path of a pilot's latency. The loop thread tells :class:`SnapshotHub` of each new
-snapshot (one ``call_soon_threadsafe``, nothing polls); each subscriber sends the *latest*
-snapshot only (one that is superseded before its turn is never sent); the JSON of a snapshot is
-built once however many clients read it (:class:`StateCache`), from a plain dict by msgspec's
+The hot path of a pilot's latency. The reader of the loop process's pipe tells
+:class:`SnapshotHub` of each new snapshot (one ``call_soon_threadsafe``, nothing polls); each
+subscriber sends the *latest* snapshot only (one that is superseded before its turn is never
+sent); the JSON of a snapshot is built once however many clients read it, in the loop process
+(:class:`StateCache` there; the server forwards its text), from a plain dict by msgspec's
 encoder (about ten times pydantic's ``model_dump_json`` on this payload; the pydantic
 :class:`~server.models.StateSnapshot` stays the schema, and the tests check the one against
 the other). A subscriber's rate is kept by :class:`StreamPacer`: a token bucket that keeps one
@@ -22,13 +23,14 @@ from typing import Any
 import msgspec
 
 from server.loop import RealTimeLoop, Snapshot
+from server.loop_process import LoopProcess
 from server.models import PublishedState, StateSnapshot
 from uvms import telemetry
 
 _ENCODER = msgspec.json.Encoder()
 
 
-def state_payload(snap: Snapshot, loop: RealTimeLoop) -> dict[str, Any]:
+def state_payload(snap: Snapshot, loop: RealTimeLoop | LoopProcess) -> dict[str, Any]:
     """The state API's view of a snapshot, as plain JSON values (the loop statistics are read now).
 
     Its keys and types are those of :class:`StateSnapshot`: the loop's, and the telemetry's
@@ -49,7 +51,7 @@ def state_payload(snap: Snapshot, loop: RealTimeLoop) -> dict[str, Any]:
     return out
 
 
-def state_model(snap: Snapshot, loop: RealTimeLoop) -> PublishedState:
+def state_model(snap: Snapshot, loop: RealTimeLoop | LoopProcess) -> PublishedState:
     """The same, checked against the schema (tests; the hot path sends :func:`state_payload`)."""
     return StateSnapshot.model_validate(state_payload(snap, loop))
 
@@ -57,7 +59,7 @@ def state_model(snap: Snapshot, loop: RealTimeLoop) -> PublishedState:
 class StateCache:
     """The JSON text of the latest snapshot, built at most once per snapshot."""
 
-    def __init__(self, loop: RealTimeLoop) -> None:
+    def __init__(self, loop: RealTimeLoop | LoopProcess) -> None:
         self.loop = loop
         self._lock = threading.Lock()
         self._snap: Snapshot | None = None
@@ -67,6 +69,8 @@ class StateCache:
         """(snapshot, its JSON) for ``snap`` (default: the loop's latest)."""
         if snap is None:
             snap = self.loop.snapshot
+        if snap.wire:  # encoded by the loop process already
+            return snap, snap.wire
         with self._lock:
             if snap is not self._snap:
                 self._text = _ENCODER.encode(state_payload(snap, self.loop)).decode()
@@ -80,19 +84,23 @@ def news(snap: Snapshot) -> tuple[Any, ...]:
 
 
 class StreamPacer:
-    """A subscriber's rate: at most ``rate`` messages a second on average, bursts of at most two.
+    """A subscriber's rate: at most ``rate`` messages a second on average, bursts of at most three.
 
-    A token bucket of two, refilled at ``rate``. A routine state (nothing new in it) goes out
-    only when the bucket is full, so one token is always in reserve; a state with news (see
+    A token bucket of three, refilled at ``rate``. A routine state (nothing new in it) goes out
+    only when the bucket is full, so two tokens are always in reserve; a state with news (see
     :func:`news`) needs one token. In steady state routine states go out at ``rate``, and the
-    first state showing a new pilot command is sent at once rather than at the next slot.
+    first state showing a new pilot command is sent at once rather than at the next slot. Two in
+    reserve, not one: a pilot commanding at the subscriber's own rate (60 Hz) brings news as fast
+    as the bucket refills, and with one in reserve the routine states taken between two jittery
+    commands left ~40 % of new commands waiting up to 10 ms for a token (``uvms bench server``,
+    8 ms period, 10 subscribers); with two, none did.
 
     Args:
         rate: messages per second [Hz].
         now: the clock's value at creation (tests pass their own clock).
     """
 
-    BURST = 2.0
+    BURST = 3.0
 
     def __init__(self, rate: float, now: float | None = None) -> None:
         self.rate = rate
@@ -185,13 +193,13 @@ class Subscription:
 class SnapshotHub:
     """Offers every new snapshot of the loop to the state subscribers (pushed, not polled).
 
-    The loop thread calls :meth:`published`, which hands over to the event loop with one
-    ``call_soon_threadsafe`` (only while someone subscribes, and at most one pending); the loop
-    never touches asyncio itself. There the snapshot's :func:`news` is computed once and each
-    subscription decides by its pacer whether its task is woken with it.
+    The loop process's reader thread calls :meth:`published`, which hands over to the event loop
+    with one ``call_soon_threadsafe`` (only while someone subscribes, and at most one pending).
+    There the snapshot's :func:`news` is computed once and each subscription decides by its
+    pacer whether its task is woken with it.
     """
 
-    def __init__(self, loop: RealTimeLoop) -> None:
+    def __init__(self, loop: RealTimeLoop | LoopProcess) -> None:
         self.loop = loop
         self._aio: asyncio.AbstractEventLoop | None = None
         self._subs: list[Subscription] = []
@@ -224,7 +232,7 @@ class SnapshotHub:
         return None if self._aio is None else self._aio.call_later(delay, callback)
 
     def published(self) -> None:
-        """A new snapshot is out (called in the loop thread)."""
+        """A new snapshot is out (called in the reader thread of the loop process's pipe)."""
         aio = self._aio
         if aio is None or not self._subs or self._scheduled:
             return

@@ -53,7 +53,7 @@ def _without_nulls(table: dict[str, Any], schema: type[Schema]) -> dict[str, Any
 @router.get("/settings")
 def get_settings(svc: Svc) -> ControlSettings:
     """Every live-tunable gain and limit, with the TOML's key names."""
-    return settings_payload(svc.loop.sim.config)
+    return settings_payload(svc.loop.config)
 
 
 @router.patch("/settings", dependencies=[Control], responses={**REFUSALS, 422: {"model": ErrorResponse}})
@@ -64,7 +64,7 @@ async def patch_settings(body: ControlSettingsPatch, svc: Svc) -> ControlSetting
     psi_s_deg``, W_i inside W_s); a refusal is a 422 naming the key and changes nothing.
     """
     async with svc.settings_lock:  # two patches at once would each overwrite the other's keys
-        base = svc.loop.sim.config
+        base = svc.loop.config
         try:
             config = ControlConfig.from_table(patch_table(body), base)
         except ConfigError as exc:
@@ -77,13 +77,13 @@ async def patch_settings(body: ControlSettingsPatch, svc: Svc) -> ControlSetting
             except WorkspaceError as exc:
                 raise error(422, ["body", "vehicle_events", "wi_radius"], str(exc)) from None
         await await_action(svc.loop.reconfigure(config))
-        return settings_payload(svc.loop.sim.config)
+        return settings_payload(svc.loop.config)
 
 
 @router.get("/settings/ranges")
 def get_ranges(svc: Svc) -> SettingRanges:
     """What a patch may set each number to (of each entry, for a vector, as many as the model has), with its unit."""
-    return SettingRanges(ranges=setting_ranges(n_joints=svc.loop.sim.model.n_joints))
+    return SettingRanges(ranges=setting_ranges(n_joints=svc.model.n_joints))
 
 
 @router.post("/settings/defaults", dependencies=[Control], responses=REFUSALS)
@@ -91,4 +91,4 @@ async def restore_defaults(svc: Svc) -> ControlSettings:
     """Put every setting back to the values the server started with (the model's parameter file)."""
     async with svc.settings_lock:
         await await_action(svc.loop.reconfigure(svc.default_config))
-        return settings_payload(svc.loop.sim.config)
+        return settings_payload(svc.loop.config)

@@ -21,7 +21,7 @@ MAX_STATE_RATE = 60.0  # Hz; the issue's ceiling, also a display's refresh rate
 
 @router.get("/health")
 def health(request: Request) -> Health:
-    """Whether the loop thread (and the 3D scene) are up; while the server starts, how far it is."""
+    """Whether the loop process (and the 3D scene) are up; while the server starts, how far it is."""
     startup = request.app.state.startup
     svc: Services | None = getattr(request.app.state, "services", None)
     if svc is None:
@@ -70,7 +70,7 @@ async def state_ws(
 
     Pushed as the loop publishes; a state superseded before its turn is skipped. A state with
     news (a new pilot command, the e-stop, a hold, a pause) goes out at once, on a one-message
-    reserve (``server.state.StreamPacer``: bursts of at most two). Closed with 1013 while the
+    reserve (``server.state.StreamPacer``: bursts of at most three). Closed with 1013 while the
     server is still starting.
     """
     svc = ws_services(websocket)

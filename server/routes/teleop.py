@@ -59,7 +59,7 @@ def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = Non
         arrival: ``time.perf_counter()`` when it was received (default: now).
         coalesced: earlier messages it replaced unanswered.
     """
-    kc = svc.loop.sim.config.kinematic  # a frozen dataclass: safe to read from this thread
+    kc = svc.loop.config.kinematic  # a frozen dataclass: safe to read from this thread
     # Norms do not depend on the axes they are written in, so clipping in the pilot's own frame
     # (passed as "tool", i.e. unrotated) is exactly the library's clipping in the tool frame.
     twist, clipped = tool_twist(msg.twist, "tool", _IDENTITY, _IDENTITY, (kc.max_ee_speed, kc.max_ee_rate))

@@ -127,14 +127,15 @@ def test_lease_refuses_any_text_as_a_token() -> None:
 def test_stream_pacer_keeps_the_rate_and_sends_news_at_once() -> None:
     from server.state import StreamPacer
 
-    p = StreamPacer(50.0, now=0.0)  # a full bucket of two
+    p = StreamPacer(50.0, now=0.0)  # a full bucket of three
     assert p.wait(urgent=False, now=0.0) == 0.0
     p.sent(now=0.0)
-    # routine states wait for a full bucket (one token stays in reserve) ...
+    # routine states wait for a full bucket (two tokens stay in reserve) ...
     assert p.wait(urgent=False, now=0.0) == pytest.approx(0.02)
-    # ... a state with news goes out on the reserve at once
-    assert p.wait(urgent=True, now=0.0) == 0.0
-    p.sent(now=0.0)
+    # ... states with news go out on the reserve at once, two of them
+    for _ in range(2):
+        assert p.wait(urgent=True, now=0.0) == 0.0
+        p.sent(now=0.0)
     assert p.wait(urgent=True, now=0.0) == pytest.approx(0.02)
     # on average no more than the rate, whatever the mix: 1000 tries over 1 s
     sent = 0
@@ -143,4 +144,4 @@ def test_stream_pacer_keeps_the_rate_and_sends_news_at_once() -> None:
         if p.wait(urgent=i % 3 == 0, now=now) == 0.0:
             p.sent(now=now)
             sent += 1
-    assert sent <= 50 + 2
+    assert sent <= 50 + 3
