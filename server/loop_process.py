@@ -294,7 +294,8 @@ def _context() -> Any:
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["server.loop_process", "server.loop", "server.channel", "server.state", "uvms"])
+    preload = ["server.loop_process", "server.loop", "server.channel", "server.state", "uvms", "server.loop_preload"]
+    ctx.set_forkserver_preload(preload)
     return ctx
 
 

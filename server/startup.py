@@ -212,10 +212,18 @@ class Startup:
 
 def plant_cached() -> bool:
     """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
-    import os
-    from pathlib import Path
+    from uvms import integrator
+    from uvms._numba_cache import cached
+    from uvms.dynamics import bodies
 
-    folder = os.environ.get("NUMBA_CACHE_DIR", "")
-    if not folder or not Path(folder).is_dir():
-        return False
-    return any(Path(folder).rglob("bodies.terms-*.nbi")) and any(Path(folder).rglob("integrator.rk4-*.nbi"))
+    return cached(bodies.terms, integrator.rk4)
+
+
+def loop_cached() -> bool:
+    """Whether the numba cache holds the whole closed loop's kernels (a start then compiles nothing of it)."""
+    from uvms import integrator
+    from uvms._numba_cache import cached
+    from uvms.control import period, smc
+    from uvms.dynamics import bodies
+
+    return cached(period.kinematic_control, period.resolve_reference, smc._control, bodies.terms, integrator.rk4)

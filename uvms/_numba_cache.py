@@ -45,6 +45,19 @@ def configure() -> str:
     return str(folder)
 
 
+def cached(*kernels: object) -> bool:
+    """Whether this cache folder holds compiled code of each of ``kernels`` (numba dispatchers with ``cache=True``).
+
+    Checks each one's index file where numba looks for it (the folder is keyed on the sources, so
+    an index found is not stale); a kernel compiled from another copy of the sources does not count.
+    """
+    for kernel in kernels:
+        index = getattr(getattr(getattr(kernel, "_cache", None), "_cache_file", None), "_index_path", None)
+        if index is None or not os.path.exists(index):
+            return False
+    return True
+
+
 def warm_plant(model_path: str | None = None) -> None:
     """Compile (or load) the kernels of the closed loop's back half, naming each on stdout.
 

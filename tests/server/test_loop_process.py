@@ -22,3 +22,26 @@ def test_a_killed_loop_process_is_reported_and_every_action_fails_at_once(tmp_pa
         for path in ("/api/sim/pause", "/api/teleop/estop"):
             r = c.post(path)
             assert r.status_code == 503 and "loop process ended" in r.json()["detail"], (path, r.text)
+
+
+def test_cached_counts_a_kernel_once_it_is_compiled_into_this_cache(tmp_path, monkeypatch) -> None:
+    """What decides whether the fork server loads the loop's kernels (else the loop process compiles them)."""
+    import numpy as np
+
+    from server.startup import loop_cached
+    from uvms import Simulation, load_model
+    from uvms._numba_cache import cached
+
+    # a kernel in a file of its own: its cache entry cannot exist before this test compiles it
+    (tmp_path / "fresh_kernel.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import fresh_kernel  # type: ignore[import-not-found]
+
+    assert not cached(fresh_kernel.twice)
+    assert fresh_kernel.twice(1.5) == 3.0
+    assert cached(fresh_kernel.twice)
+    assert not cached(fresh_kernel.twice, np.sum)  # not a cached kernel: not in the cache
+    Simulation(load_model()).step()
+    assert loop_cached()

@@ -1,0 +1,31 @@
+"""Imported once by the loop processes' fork server: the closed loop's kernels in memory before any fork.
+
+Each loop process is a fork of that server (:func:`server.loop_process._context`), so it inherits
+what this import loaded: a process that starts many servers (the tests, the API's restarts)
+then builds each simulation in about 0.1 s instead of the ~4 s it takes a fresh process to
+load some hundred kernels from numba's cache. Only when the cache holds them all: on a first
+start they are compiled in the loop process itself, which reports each kernel to the page and
+the terminal (the fork server cannot), and a later fork server (the next ``uvms serve``) finds
+them cached.
+"""
+
+from __future__ import annotations
+
+import logging
+
+log = logging.getLogger(__name__)
+
+
+def _warm() -> None:
+    from server.loop_process import build_simulation
+    from server.settings import Settings
+    from server.startup import loop_cached
+
+    if loop_cached():  # the default model and period: the kernels' signatures do not depend on either
+        build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
+
+
+try:
+    _warm()
+except Exception:  # never the fork server's end: a loop process then loads what it needs itself
+    log.exception("could not load the closed loop's kernels in the fork server")
