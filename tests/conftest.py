@@ -56,3 +56,16 @@ def random_state(model: um.Model, rng: np.random.Generator, speed: float = 0.5):
     vc = rng.normal(size=3)
     vc *= rng.uniform(0, 1.0) / max(np.linalg.norm(vc), 1e-12)
     return xi, zeta, tau, vc
+
+
+# The modules that start servers, browsers and process pools take minutes each: run first, so that
+# the workers (pytest-xdist, a module each) end together instead of one waiting for the last of them.
+_SLOW_FIRST = ("server/", "web/", "test_readme_examples.py", "scenario/", "workspace/")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        path = item.nodeid.split("::", 1)[0].removeprefix("tests/")
+        return next((i for i, head in enumerate(_SLOW_FIRST) if path.startswith(head)), len(_SLOW_FIRST))
+
+    items.sort(key=rank)  # stable: the collection order within each rank
