@@ -21,7 +21,7 @@ from server.settings import Settings
 
 WAIT = 30.0  # s: generous, the machine is shared; nothing here measures speed
 API_KEY = "test-api-key-0123456789"  # the key of the test servers (at least 16 characters)
-STARTUP = 180.0  # s: a cold numba cache compiles for a while on a busy machine
+STARTUP = 600.0  # s: a cold numba cache compiles for minutes when every worker of the run compiles at once
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -93,8 +93,12 @@ class ReadyClient(TestClient):
 
     def __enter__(self) -> ReadyClient:
         super().__enter__()
-        wait_for(lambda: self.get("/api/health").json()["status"] != "starting", "the server to start", STARTUP)
-        assert self.get("/api/health").json()["status"] == "ok", self.get("/api/health").text
+        try:
+            wait_for(lambda: self.get("/api/health").json()["status"] != "starting", "the server to start", STARTUP)
+            assert self.get("/api/health").json()["status"] == "ok", self.get("/api/health").text
+        except BaseException:  # a failed start is stopped too (else its loop process runs on)
+            self.__exit__(*sys.exc_info())
+            raise
         return self
 
 
