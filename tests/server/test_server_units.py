@@ -145,3 +145,34 @@ def test_stream_pacer_keeps_the_rate_and_sends_news_at_once() -> None:
             p.sent(now=now)
             sent += 1
     assert sent <= 50 + 3
+
+
+def test_the_served_socket_sends_without_nagles_delay() -> None:
+    """Connections accepted on ``uvms serve``'s socket have TCP_NODELAY (asyncio sets it only for proto TCP).
+
+    Without it a state message's last segment waited for the client's delayed ACK: the 20-30 ms
+    tail of the command-to-state latency (``uvms bench server``).
+    """
+    import asyncio
+    import socket
+
+    from server.main import bind
+
+    async def accepted_nodelay() -> int:
+        seen: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+
+        def connected(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            sock = writer.get_extra_info("socket")
+            seen.set_result(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        listener = bind("127.0.0.1", 0)
+        server = await asyncio.start_server(connected, sock=listener)
+        _, writer = await asyncio.open_connection("127.0.0.1", listener.getsockname()[1])
+        try:
+            return await asyncio.wait_for(seen, 10.0)
+        finally:
+            writer.close()
+            server.close()
+
+    assert asyncio.run(accepted_nodelay()) != 0
