@@ -327,6 +327,7 @@ class LoopProcess:
         self._ids = itertools.count()
         self._pending: dict[int, Future[Snapshot]] = {}
         self._listeners: list[Callable[[], None]] = []
+        self._starter = threading.Thread(target=self._start, name="uvms-loop-start", daemon=True)
         self._reader = threading.Thread(target=self._read, name="uvms-loop-reader", daemon=True)
         self._ready = threading.Event()
         self._failed = ""
@@ -360,7 +361,18 @@ class LoopProcess:
         # this process's threads (the event loop, this reader, the scene) still share a GIL: the
         # same short switch interval as the loop's bounds the wait of one behind another
         sys.setswitchinterval(SWITCH_INTERVAL)
-        self._process.start()
+        self._starter.start()
+
+    def _start(self) -> None:
+        # in a thread of its own: the fork server answers with the new process only once it has
+        # imported the library and loaded the kernels, seconds in which the server imports the
+        # web stack and answers HTTP instead of waiting
+        try:
+            self._process.start()
+        except Exception as exc:
+            self._failed = f"could not start the simulation loop process: {type(exc).__name__}: {exc}"
+            self._ready.set()
+            return
         # the child holds its own copies: closing ours lets each side see the other's end as EOF
         self._commands_in.close()
         self._states_out.close()
@@ -374,7 +386,8 @@ class LoopProcess:
         """
         self._ready.wait()
         if self._failed or self._gone:
-            self._process.join(STOP_TIMEOUT)
+            if self._process.pid is not None:
+                self._process.join(STOP_TIMEOUT)
             raise RuntimeError(self._failed or self._gone)
 
     def stop(self, timeout: float = STOP_TIMEOUT) -> None:
@@ -382,11 +395,15 @@ class LoopProcess:
         self._stopping = True
         with contextlib.suppress(LoopProcessGone):
             self._send(("quit",))
-        self._process.join(timeout)
-        if self._process.is_alive():
-            self._process.terminate()
+        if self._starter.ident is not None:
+            self._starter.join(timeout)
+        if self._process.pid is not None:
             self._process.join(timeout)
-        self._reader.join(timeout)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout)
+        if self._reader.ident is not None:
+            self._reader.join(timeout)
         self._commands.close()
         sys.setswitchinterval(self._switch_interval)
 
