@@ -19,7 +19,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a te
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"  # git-ignored; CI keeps it
 WAIT = 30.0  # s: generous bound of every event-based wait
-LEASE_IDLE = 3.0  # s: short, so a closed console's lease frees itself within the test
+LEASE_IDLE = 6.0  # s: short, so a closed console's lease frees itself within the test (3 lease polls)
 CHROME_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -278,11 +278,14 @@ def test_a_closed_consoles_lease_expires_and_a_reload_keeps_its_own(
     first.wait_for_selector("#teleop-link.ok", timeout=WAIT * 1000)
     _message(first, "resumed")
     assert first.inner_text("#lease") == "control: you" and first.is_enabled("#release")
-    first.close()  # the tab dies without releasing
+    # the second console is up before the first goes: it sees the idle countdown however slowly a
+    # busy machine loads a page (it was missed when the page took longer than the idle time)
     second = browser.new_page(viewport={"width": 1280, "height": 720})
     errors: list[str] = []
     second.on("pageerror", lambda e: errors.append(str(e)))
     second.goto(base + "/?scene=0")
+    second.wait_for_function("document.getElementById('lease').textContent.includes('(other)')", timeout=WAIT * 1000)
+    first.close()  # the tab dies without releasing
     second.wait_for_function("document.getElementById('lease').textContent.includes('free in')", timeout=WAIT * 1000)
     _shot(second, "web-lease-held-by-other.png")
     # the other console's lease expires after LEASE_IDLE without its socket: shown, then claimable
