@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.settings import Settings
 
-WAIT = 30.0  # s: generous, the machine is shared; nothing here measures speed
+WAIT = 90.0  # s: generous, the machine is shared (software WebGL loads a page slowly); nothing here measures speed
 API_KEY = "test-api-key-0123456789"  # the key of the test servers (at least 16 characters)
 STARTUP = 600.0  # s: a cold numba cache compiles for minutes when every worker of the run compiles at once
 ROOT = Path(__file__).resolve().parent.parent

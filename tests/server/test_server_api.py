@@ -11,6 +11,8 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 from test_server_helpers import bearer, claim, make_client, state, wait_for
 
+from uvms.simulation import CUT_REASON
+
 STATE_KEYS = {
     "t", "xi", "zeta", "ee_position", "ee_quaternion", "ee_position_desired", "inside_ws",
     "ws_signed_distance", "linear_mode", "angular_mode", "psi_be", "tau", "tau_saturated",
@@ -194,7 +196,9 @@ def test_a_blow_up_or_a_watchdog_trip_is_published_and_reset_recovers(client: Te
     else:
         assert s["hold_reason"].startswith("watchdog: ") and s["paused"] is False, s["hold_reason"]
         held = wait_for(lambda: (h := state(client))["t"] > s["t"] and h, "the hold to go on")
-        assert held["hold_reason"] == s["hold_reason"] and not np.any(held["command"])  # the twist is ignored
+        # the trip's reason stays; a stop that cannot hold the rates cuts the actuators and says so
+        assert held["hold_reason"].removesuffix(CUT_REASON) == s["hold_reason"].removesuffix(CUT_REASON)
+        assert not np.any(held["command"])  # the twist is ignored
     assert client.get("/api/health").json()["loop_alive"] is True
     client.patch("/api/control/settings", json={"smc": defaults["smc"]})
     r = client.post("/api/sim/reset").json()

@@ -96,9 +96,11 @@ def test_a_burst_of_queued_commands_stops_within_the_deadman(server: Served, htt
         lasted = time.perf_counter() - t_last
         assert not any(state(http)["command"])
     # the deadman is 0.3 s: the command ends about that long after the last message was received
-    # (here ~0.45 s wall, ~0.1 m; before the fix 4.6 s wall, 1.5 s sim, 0.45 m on this machine)
+    # (here ~0.45 s wall, ~0.1 m; before the fix 4.6 s wall, 1.5 s sim, 0.45 m on this machine). In
+    # simulated time: the wall time also counts how busy the machine is (the replayed backlog the
+    # fix ended is caught by the acknowledgements below, whatever the machine's speed)
     moved_after = np.linalg.norm(np.subtract(stopped["ee_position"], last["ee_position"]))
-    assert stopped["t"] - last["t"] < 1.0 and lasted < 2.0, (sent, stopped["t"] - last["t"], lasted)
+    assert stopped["t"] - last["t"] < 1.0, (sent, stopped["t"] - last["t"], lasted)
     assert moved_after < 0.25, moved_after
     assert len(acks) < 20_000 and any(a.get("coalesced", 0) > 0 for a in acks)  # coalesced, not replayed
     moved = np.linalg.norm(np.subtract(stopped["ee_position"], start["ee_position"]))

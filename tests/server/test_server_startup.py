@@ -2,11 +2,11 @@
 
 No timing is asserted (the goals, 5 s to the first answer and 30 s to a live loop, live in
 ``uvms bench server`` and the README): only that the server answers, says what it is doing,
-and then runs. The server gets a copy of this run's kernel cache without the closed loop's own
-kernels (``period``, ``smc``, ``integrator``): the start goes through every phase of a first
-start, compiling what the loop needs first, in a fraction of the CPU a whole first start takes
-(about 90 s of the suite's budget). With no cache yet (the test run alone on a new machine) it
-is a whole first start.
+and then runs. The server gets a copy of this run's kernel cache without the sliding-mode
+controller's kernels (``smc``): the start goes through every phase of a first start and compiles
+a kernel of the loop, in a tenth of the CPU a whole first start takes (the whole loop's kernels
+cost two to three minutes of the suite's budget). With no cache yet (the test run alone on a new
+machine) it is a whole first start.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from test_server_helpers import served
 
 from uvms._numba_cache import configure
 
-# the closed loop's own kernels, left out of the copied cache so that the start compiles them
-LOOP_KERNELS = ("period.*", "smc.*", "integrator.*")
+# a kernel of the closed loop, left out of the copied cache so that the start compiles it
+LOOP_KERNELS = ("smc.*",)
 
 
 def _cache_to_compile(tmp_path: Path) -> Path:

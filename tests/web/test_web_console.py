@@ -9,7 +9,7 @@ from typing import Any
 
 import httpx
 import pytest
-from test_server_helpers import served
+from test_server_helpers import WAIT, served
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
@@ -18,7 +18,6 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a te
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"  # git-ignored; CI keeps it
-WAIT = 30.0  # s: generous bound of every event-based wait
 LEASE_IDLE = 6.0  # s: short, so a closed console's lease frees itself within the test (3 lease polls)
 CHROME_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

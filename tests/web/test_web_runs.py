@@ -9,9 +9,10 @@ from typing import Any
 
 import httpx
 import pytest
-from test_server_helpers import WAIT, bearer, served, wait_for
+from test_server_helpers import STARTUP, WAIT, bearer, served, wait_for
 from test_web_console import ARTIFACTS, CHROME_ARGS, CHROMIUM
 
+from server.runs import ACTIVE
 from server.sweeps import sweeps_dir
 from uvms.scenario.sweep import execute, load_sweep
 
@@ -34,7 +35,7 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     # (its metrics made up: the page is under test here, the runs have tests/scenario/test_sweep.py)
     execute(load_sweep(ROOT / "sweeps" / "smoke.toml"), sweeps_dir(runs_dir) / "smoke", _made_up, show=False)
     with (
-        served(runs_dir, env={"UVMS_VISER": "0"}, ready=False) as run,
+        served(runs_dir, env={"UVMS_VISER": "0", "UVMS_RUN_WORKERS": str(len(RUNS))}, ready=False) as run,
         httpx.Client(base_url=run.base, timeout=WAIT) as http,
     ):
         wait_for(lambda: http.get("/api/health").json()["status"] == "ok", "the loop", 180.0)
@@ -42,8 +43,17 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         started = [http.post("/api/runs", json={"scenario": s, "overrides": o}, headers=pilot) for s, o in RUNS]
         ids = [r.json()["id"] for r in started]
         http.post("/api/teleop/release", headers=pilot)
-        wait_for(lambda: all(http.get(f"/api/runs/{i}").json()["status"] == "done" for i in ids), "the runs", 180.0)
+        # the runs' workers yield the CPU to every other process (niceness 10): on a machine busy
+        # with the rest of the suite they take minutes
+        finished = wait_for(lambda: _finished(http, ids), "the runs", STARTUP)
+        assert all(info["status"] == "done" for info in finished), finished
         yield run.base
+
+
+def _finished(http: httpx.Client, ids: list[str]) -> list[dict[str, Any]] | None:
+    """The records of runs ``ids`` once none is queued or running any more."""
+    infos = [http.get(f"/api/runs/{i}").json() for i in ids]
+    return None if any(info["status"] in ACTIVE for info in infos) else infos
 
 
 def test_the_runs_page_shows_plots_metrics_comparison_and_the_sweep(base: str) -> None:

@@ -10,7 +10,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from test_server_helpers import API_KEY, bearer, served
+from test_server_helpers import API_KEY, WAIT, bearer, served
 
 import uvms
 
@@ -21,7 +21,6 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is a te
 Image = pytest.importorskip("PIL.Image", reason="Pillow comes with matplotlib")
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"  # git-ignored; CI keeps it
-WAIT = 90.0  # s: generous bound of the waits; software WebGL on a busy machine loads the meshes slowly
 SCENE_WIDTH = 940  # px of a 1280 px page left of viser's panel
 
 

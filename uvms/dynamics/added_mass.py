@@ -44,7 +44,7 @@ def coriolis_matrix(p: np.ndarray, out: np.ndarray) -> None:
     hat_block(out, 3, 3, -p[3], -p[4], -p[5])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def coriolis_force(p: np.ndarray, V: np.ndarray, out: np.ndarray) -> None:
     """C_A(V) V = [w x p_l; w x p_a + v x p_l], the same product as :func:`coriolis_matrix` times V."""
     v0, v1, v2, w0, w1, w2 = V[0], V[1], V[2], V[3], V[4], V[5]

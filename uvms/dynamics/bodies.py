@@ -43,7 +43,7 @@ DAMPING_QUADRATIC_ANGULAR = slice(17, 20)  # its moments K, M, N
 BODY_COLUMNS = 20
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     """out[:ncol] += J[:, :ncol]^T x for one body's Jacobian J (6, 6 + n)."""
     for c in range(ncol):
@@ -53,7 +53,7 @@ def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
         out[c] += s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_JtAB(J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A B for a body Jacobian J (6, 6 + n), A (6, 6), B (6, 6 + n); AB is scratch."""
     for r in range(6):
@@ -70,7 +70,7 @@ def _add_JtAB(J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.nda
             out[a, c] += s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A J for a symmetric A (6, 6); AJ (6, 6 + n) is scratch."""
     for r in range(6):
@@ -89,7 +89,7 @@ def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.n
                 out[c, a] += s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -98,7 +98,7 @@ def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         out[r] = s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -148,7 +148,7 @@ def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes):
             a_c[r] -= R_0b[0, r] * cd[0] + R_0b[1, r] * cd[1] + R_0b[2, r] * cd[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _changing(flow: np.ndarray) -> bool:
     """Whether the water accelerates along the vehicle's path or by itself (rows c_dot, a_f of a flow)."""
     for r in range(1, 3):
@@ -158,7 +158,7 @@ def _changing(flow: np.ndarray) -> bool:
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
     """Froude-Krylov wrench rho nabla_i R_i0 a_f at CB on one body, at its origin, in F_i (see ``current``)."""
     lift = env[1] * row[VOLUME]
@@ -180,14 +180,14 @@ def _prepare(dh, xi, zeta, flow, buf):
     return R_0b, R_b, J, Jd, zeta_r, a_c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _restoring(R_0b, R_bi, row, env, up, scratch, W):
     """Gravity plus buoyancy wrench W on one body (eq. 2.113), from its parameter row."""
     _body_up(R_0b, R_bi, up)
     restoring.wrench(up, row[MASS], row[VOLUME], row[R_CG], row[R_CB], env, scratch, W)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
     """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
     for r in range(3):
@@ -293,7 +293,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
     return w_max
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rigid_body_force(
     Ji: np.ndarray,
     Jdi: np.ndarray,

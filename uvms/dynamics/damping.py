@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def cg_twist(V: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     """Twist at the point r of the body, Ad_{g_ici}^{-1} V = [v + w x r; w] (eqs. 2.75, 2.77)."""
     out[0] = V[0] + V[4] * r[2] - V[5] * r[1]
@@ -22,14 +22,14 @@ def cg_twist(V: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     out[5] = V[5]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def diagonal(d_lin: np.ndarray, d_quad: np.ndarray, Vc: np.ndarray, out: np.ndarray) -> None:
     """Diagonal of D_i(V_ci,r) = D_lin + D_quad |V_ci,r| (eqs. 2.117-2.118), shape (6,)."""
     for k in range(6):
         out[k] = d_lin[k] + d_quad[k] * abs(Vc[k])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def wrench_at_origin(f: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     """Add Ad_{g_ici}^{-T} F_c = [f; n + r x f] (eq. 2.78) of a wrench F_c = [f; n] at point r to ``out``."""
     out[0] += f[0]

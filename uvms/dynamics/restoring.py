@@ -19,7 +19,7 @@ from numba import njit
 from uvms.dynamics.damping import wrench_at_origin
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def wrench(
     up: np.ndarray,
     mass: float,

@@ -2,7 +2,7 @@
 
 Q_0b turns vectors of F_b into F_0: v^0 = R(Q_0b) v^b. The compiled functions (``mul``,
 ``exp``, ``log``, ``rotation``, ``quaternion_of``) are the ones the kernels call; they write
-into ``out`` arrays and the small ones are inlined into their callers. The numpy-level helpers
+into ``out`` arrays (LLVM inlines the small ones into their callers). The numpy-level helpers
 return new arrays. This module is also the one place where the thesis' scalar-first order meets
 pinocchio's (x, y, z, w) order: :func:`xi_to_pin` and :func:`pin_to_xi` are the only conversions.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _product(a0: float, a1: float, a2: float, a3: float, b: np.ndarray, out: np.ndarray) -> None:
     """[a0, a1, a2, a3] * b into ``out``; b is read before anything is written."""
     b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
@@ -25,7 +25,7 @@ def _product(a0: float, a1: float, a2: float, a3: float, b: np.ndarray, out: np.
     out[3] = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Hamilton product a * b (eq. 2.4) into ``out`` (4,), so that R(a * b) = R(a) R(b).
 
@@ -34,7 +34,7 @@ def mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     _product(a[0], a[1], a[2], a[3], b, out)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def conjugate_mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Q_bar_a * b into ``out`` (4,): the rotation from frame a to frame b, seen from a (eqs. 2.5-2.6).
 
@@ -46,7 +46,7 @@ def conjugate_mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     _product(a[0], -a[1], -a[2], -a[3], b, out)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def exp(w: np.ndarray, out: np.ndarray) -> None:
     """Unit quaternion of the rotation vector w (3,) [rad] into ``out`` (4,): [cos(th/2), sin(th/2) w / th].
 
@@ -61,7 +61,7 @@ def exp(w: np.ndarray, out: np.ndarray) -> None:
     out[3] = s * w[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def log(Q: np.ndarray, out: np.ndarray) -> None:
     """Rotation vector (3,) [rad] of the quaternion Q (4,) into ``out``: the shorter rotation, |out| <= pi.
 

@@ -51,7 +51,7 @@ def homogeneous(pq: np.ndarray) -> np.ndarray:
     return g
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def motion_cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Motion cross product ad_a b = [w_a x v_b + v_a x w_b; w_a x w_b] of twists a, b = [v; w], into ``out`` (6,)."""
     out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]

@@ -1,8 +1,10 @@
 """Rotations SO(3): the hat operator (eq. 2.16), the cross product, exp and log of rotation matrices.
 
-The compiled functions are the ones the kernels call (the small ones inlined); they are callable
-from Python as well. exp and log go through the unit quaternion (``uvms.geometry.quaternion``),
-whose log is accurate at every angle, near 0 and near pi included.
+The compiled functions are the ones the kernels call (LLVM inlines the small ones where it pays;
+numba-level ``inline="always"`` made every caller retype them and cost a fifth of the first
+start's compile time); they are callable from Python as well. exp and log go through the unit
+quaternion (``uvms.geometry.quaternion``), whose log is accurate at every angle, near 0 and near pi
+included.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from numba import njit
 from uvms.geometry import quaternion
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def hat_block(out: np.ndarray, r0: int, c0: int, x: float, y: float, z: float) -> None:
     """Write [x, y, z]^ into the 3x3 block of ``out`` at (r0, c0); the block's diagonal is left as it is."""
     out[r0 + 0, c0 + 1] = -z
@@ -32,7 +34,7 @@ def hat(w: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A x b of two (3,) vectors as a new (3,) array."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

@@ -26,7 +26,7 @@ from uvms.geometry.quaternion import rotation
 from uvms.geometry.se3 import motion_cross
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def link(a: float, d: float, alpha: float, q: float, A: np.ndarray, t: np.ndarray) -> None:
     """The DH transform A_i = Rot_z(q) Trans_z(d) Trans_x(a) Rot_x(alpha) as (R, p) into A (3, 3), t (3,).
 
@@ -103,7 +103,7 @@ def chain_from_dh(dh: np.ndarray) -> np.ndarray:
     return rows
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _axis_rotation(row: np.ndarray, q: float, out: np.ndarray) -> None:
     """Rot(a, q) = cos q I + sin q a^ + (1 - cos q) a a^T (Rodrigues) for the unit axis a of ``row``."""
     c = np.cos(q)

@@ -114,7 +114,7 @@ def _point_triangle_dist2(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nda
     return d @ d
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _box_dist2(boxes: np.ndarray, node: int, p: np.ndarray) -> float:
     s = 0.0
     for a in range(3):

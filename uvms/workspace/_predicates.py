@@ -22,7 +22,7 @@ _SPLITTER = 134217729.0  # 2^27 + 1, Dekker's split of a double into two 26-bit 
 _PERMS = np.array([[0, 1, 2, 1], [0, 2, 1, -1], [1, 0, 2, -1], [1, 2, 0, 1], [2, 0, 1, 1], [2, 1, 0, -1]])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _two_sum(a: float, b: float) -> tuple[float, float]:
     x = a + b
     bv = x - a
@@ -30,7 +30,7 @@ def _two_sum(a: float, b: float) -> tuple[float, float]:
     return x, (a - av) + (b - bv)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _two_prod(a: float, b: float) -> tuple[float, float]:
     x = a * b
     c = _SPLITTER * a
