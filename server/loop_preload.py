@@ -17,12 +17,10 @@ log = logging.getLogger(__name__)
 
 
 def _warm() -> None:
-    from server.loop_process import build_simulation
-    from server.settings import Settings
-    from server.startup import loop_cached
+    from server.startup import loop_cached, warm_loop
 
-    if loop_cached():  # the default model and period: the kernels' signatures do not depend on either
-        build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
+    if loop_cached():
+        warm_loop()
 
 
 try:

@@ -8,7 +8,7 @@ one being compiled), every other route is a 503, and the terminal prints the pro
 Compiling is spread over the cores: while this process builds the model and the closed loop (its
 own thread) and steps it, which compiles the kernels in the order a step calls them, a helper
 process compiles the end of that order (the plant, the SMC, the governor) into the same cache
-(``python -m uvms._numba_cache plant``, see ``uvms._numba_cache.warm_plant``), where this process
+(:func:`helper_command`, running ``uvms._numba_cache.warm_plant``), where this process
 then finds them. It is only started when the cache does not hold them yet.
 """
 
@@ -177,9 +177,10 @@ class Startup:
         self.done.set()
 
     def _start_helper(self) -> None:
-        cmd = [sys.executable, "-m", "uvms._numba_cache", "plant", *([self._model] if self._model else [])]
         try:
-            self._helper = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+            self._helper = subprocess.Popen(
+                helper_command(self._model), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+            )
         except OSError:
             log.warning("could not start the kernel compiler helper; compiling in this process only")
             return
@@ -221,9 +222,32 @@ def plant_cached() -> bool:
 
 def loop_cached() -> bool:
     """Whether the numba cache holds the whole closed loop's kernels (a start then compiles nothing of it)."""
-    from uvms import integrator
     from uvms._numba_cache import cached
     from uvms.control import period, smc
-    from uvms.dynamics import bodies
 
-    return cached(period.kinematic_control, period.resolve_reference, smc._control, bodies.terms, integrator.rk4)
+    return plant_cached() and cached(period.kinematic_control, period.resolve_reference, smc._control)
+
+
+def helper_command(model: str | None) -> list[str]:
+    """The helper process's command line: it compiles the plant's half of the kernels (``model`` None: reference)."""
+    # -c, not -m: ``import uvms`` has imported uvms._numba_cache already (runpy would warn)
+    code = "import sys; from uvms._numba_cache import warm_plant; warm_plant(*sys.argv[1:])"
+    return [sys.executable, "-c", code, *([model] if model else [])]
+
+
+def warm_loop(helper: bool = False) -> None:
+    """Load, or compile, the closed loop's kernels in this process, for the default model and period.
+
+    The kernels' signatures depend on neither, so any model's simulation then finds them. With
+    ``helper``, the helper process (:func:`helper_command`) compiles the plant's half meanwhile, on
+    the second core, as a first ``uvms serve`` does.
+    """
+    from server.loop_process import build_simulation
+    from server.settings import Settings
+
+    proc = subprocess.Popen(helper_command(None), stdout=subprocess.DEVNULL) if helper else None
+    try:
+        build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
+    finally:
+        if proc is not None:
+            proc.wait()

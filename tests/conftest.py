@@ -63,22 +63,15 @@ def pytest_configure(config: pytest.Config) -> None:
 
     Else every worker compiles the same kernels at once in its first test, each at half speed, and
     its loop processes' fork server finds none to load (``server/loop_preload.py``). Compiles as
-    ``uvms serve`` does: this process steps the loop while ``uvms._numba_cache plant`` compiles the
+    ``uvms serve`` does: this process steps the loop while a helper process compiles the
     plant's half; both write into the same cache. A no-op when it is warm.
     """
     if hasattr(config, "workerinput") or (getattr(config.option, "numprocesses", None) or 0) < 2:
         return
-    import subprocess
+    from server.startup import loop_cached, warm_loop
 
-    from server.loop_process import build_simulation
-    from server.settings import Settings
-    from server.startup import loop_cached
-
-    if loop_cached():
-        return
-    helper = subprocess.Popen([sys.executable, "-m", "uvms._numba_cache", "plant"], stdout=subprocess.DEVNULL)
-    build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
-    helper.wait()
+    if not loop_cached():
+        warm_loop(helper=True)
 
 
 # The modules that start servers, browsers and process pools take minutes each: run first, so that

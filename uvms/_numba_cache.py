@@ -61,14 +61,13 @@ def cached(*kernels: object) -> bool:
 def warm_plant(model_path: str | None = None) -> None:
     """Compile (or load) the kernels of the closed loop's back half, naming each on stdout.
 
-    ``uvms serve`` runs this in a helper process on a first start (``python -m uvms._numba_cache
-    plant [MODEL]``) while it builds the simulation and steps it once, which compiles every
-    kernel in the order a step calls them: the model, W_s and the kinematic control first, then
-    the SMC, the plant and the governor. This process takes the end of that order (the plant,
-    the SMC, the governor, the redundancy resolution's inverse), so that both cores compile and
-    they meet half-way; both write into the same cache, and whichever process comes second to a
-    kernel loads it from there (at worst both compiled it: never a wrong kernel, only a slower
-    start).
+    ``uvms serve`` runs this in a helper process on a first start while it builds the simulation
+    and steps it once, which compiles every kernel in the order a step calls them: the model, W_s
+    and the kinematic control first, then the SMC, the plant and the governor. This process takes
+    the end of that order (the plant, the SMC, the governor, the redundancy resolution's inverse),
+    so that both cores compile and they meet half-way; both write into the same cache, and
+    whichever process comes second to a kernel loads it from there (at worst both compiled it:
+    never a wrong kernel, only a slower start).
     """
     import sys
 
@@ -110,11 +109,3 @@ def warm_plant(model_path: str | None = None) -> None:
     kc = sim.config.kinematic
     redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
     sys.stdout.flush()
-
-
-if __name__ == "__main__":
-    import sys
-
-    configure()
-    if sys.argv[1:2] == ["plant"]:
-        warm_plant(*sys.argv[2:3])

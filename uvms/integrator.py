@@ -44,7 +44,8 @@ MAX_SUBSTEPS = 10_000
 def _derivative(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, s, flow, M, b, buf, L, y, xi_dot, zeta_dot):
     _xi_dot(xi, zeta, xi_dot)
     water.flow(uniform, profile, s, xi[2], xi_dot[2], flow)
-    w_max = bodies.bias_into(dh, body, MA, env, xi, zeta, flow, MRB, True, M, b, buf)
+    # np.bool_: a run-time flag (a literal True would make numba compile bias_into once per value)
+    w_max = bodies.bias_into(dh, body, MA, env, xi, zeta, flow, MRB, np.bool_(True), M, b, buf)
     for r in range(zeta.shape[0]):
         b[r] = tau[r] - b[r]
     solve_spd_into(M, b, zeta_dot, L, y)

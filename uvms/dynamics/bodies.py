@@ -204,7 +204,7 @@ def bias(
     zeta: np.ndarray,
     flow: np.ndarray,
     MRB: np.ndarray,
-    rigid: bool,
+    rigid: bool | np.bool_,
     M_out: np.ndarray,
     b_out: np.ndarray,
 ) -> float:

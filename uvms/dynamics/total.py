@@ -84,7 +84,7 @@ def solve_spd_into(A: np.ndarray, b: np.ndarray, out: np.ndarray, L: np.ndarray,
 
 @njit(cache=True)
 def _forward(dh, body, MA, env, MRB, xi, zeta, vc, M_RB, b_RB, tau, M_A, b, out):
-    bodies.bias(dh, body, MA, env, xi, zeta, vc, MRB, False, M_A, b)
+    bodies.bias(dh, body, MA, env, xi, zeta, vc, MRB, np.bool_(False), M_A, b)  # np.bool_: as the integrator
     nv = b.shape[0]
     for r in range(nv):
         b[r] = tau[r] - b_RB[r] - b[r]
