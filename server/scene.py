@@ -252,28 +252,45 @@ class Scene(SnapshotReader):
         period = 1.0 / FRAME_RATE
         frame = 0
         last: Snapshot | None = None
+        drawn = recorded = False  # the latest snapshot drawn; its frame's a plot sample
+        viewers = 0  # browsers connected at the last look
         deadline = time.perf_counter()
         while not self._stop.is_set():
             deadline += period
             snap = self.loop.snapshot
             try:
                 if snap is not last:
-                    self._draw(snap, plots=frame % PLOT_EVERY == 0)
-                    last = snap
+                    recorded = frame % PLOT_EVERY == 0
+                    self._advance(snap.telemetry, record=recorded)
+                    last, drawn = snap, False
                     frame += 1
+                # Nobody looks: the trail and the plots' history go on and the scene waits (drawing
+                # for no one took a third of a core). A browser that connects gets the latest
+                # frame at once, plots included, even while the simulation is paused.
+                clients = len(self.server.get_clients())
+                joined = clients > viewers
+                if clients and (joined or not drawn):
+                    self._draw(snap, plots=joined or recorded)
+                    drawn = True
+                viewers = clients
             except Exception:  # a drawing bug must not take the scene down for good
                 log.exception("scene update failed")
             self._stop.wait(max(0.0, deadline - time.perf_counter()))
             deadline = max(deadline, time.perf_counter() - period)
 
-    def _draw(self, snap: Snapshot, plots: bool) -> None:
-        tel = snap.telemetry
+    def _advance(self, tel: Any, record: bool) -> None:
+        """Extend the trail (and, with ``record``, the plots' history) by a new snapshot's telemetry."""
         if tel.t < self._last_t:  # a reset: the old trail and plots belong to another run
             self._trail.clear()
             self._history.clear()
         self._last_t = tel.t
+        self._trail.append(tel.ee_pose[0:3, 3].astype(np.float32))
+        if record:
+            self._record(tel)
+
+    def _draw(self, snap: Snapshot, plots: bool) -> None:
+        tel = snap.telemetry
         p_e = tel.ee_pose[0:3, 3]
-        self._trail.append(p_e.astype(np.float32))
         p_b = tel.xi[0:3]
         with self.server.atomic():
             self._vehicle.position = p_b
@@ -303,7 +320,7 @@ class Scene(SnapshotReader):
             if self._follow.value:
                 self._follow_vehicle(p_b)
             if plots:
-                self._plot(tel)
+                self._plot()
         self._followed = p_b.copy()
 
     def _place_cameras(self, p_b: np.ndarray) -> None:
@@ -335,12 +352,15 @@ class Scene(SnapshotReader):
             camera.look_at = np.asarray(camera.look_at) + delta
             camera.position = np.asarray(camera.position) + delta
 
-    def _plot(self, tel: Any) -> None:
+    def _record(self, tel: Any) -> None:
+        """Append the plots' sample of this frame to their history."""
         g, g_d = tel.ee_pose, tel.ee_pose_desired
         e_p = 100.0 * float(np.linalg.norm(g_d[0:3, 3] - g[0:3, 3]))
         e_r = float(np.degrees(angle_between(from_rotation(g_d[0:3, 0:3]), from_rotation(g[0:3, 0:3]))))
         kilo = np.linalg.norm(tel.tau.reshape(4, 3)[[0, 1]], axis=1) / 1e3  # force, moment
         self._history.append((tel.t, e_p, e_r, kilo[0], kilo[1], float(np.linalg.norm(tel.tau[6:])) / 1e3))
+
+    def _plot(self) -> None:
         if len(self._history) < 2:
             return
         h = np.asarray(self._history).T

@@ -61,6 +61,9 @@ def test_scene_shows_the_urdf_hull_from_behind(scene_page: Any, tmp_path: Path) 
         time.sleep(0.5)
     ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "scene-urdf.png").write_bytes(png.read_bytes())
+    # the scene draws only while a browser looks: this one joined a paused simulation, and got its
+    # frame at once (the status panel's text is drawn with it)
+    scene_page.get_by_text("paused").first.wait_for(timeout=WAIT * 1000)
     assert yellow.mean() > 0.005, f"hull pixels: {yellow.mean():.4f} of the scene"
     rows, cols = np.nonzero(yellow)
     # behind the vehicle: the hull is centred left-right and in the lower half of the view
