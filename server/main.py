@@ -76,7 +76,7 @@ def serve(args: argparse.Namespace) -> int:
     base = f"http://{settings.host}:{settings.port}"
     # the socket listens already: the page and /api/health answer while the kernels load or compile
     say(f"uvms serve: simulator at {base}/  (API docs: {base}/docs)")
-    say("uvms serve: starting (a first start after an install or an edit compiles the kernels: about half a minute)")
+    say("uvms serve: starting (a first start after an install or an edit compiles the kernels: one to two minutes)")
     server = uvicorn.Server(config)
     server.run(sockets=[sock])
     return 0

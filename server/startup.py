@@ -1,6 +1,6 @@
 """The server's start: the HTTP side answers at once, the simulation comes up behind it and says how far it is.
 
-The first start after an install or an edit compiles the numba kernels (about half a minute on
+The first start after an install or an edit compiles the numba kernels (one to two minutes on
 two cores; later starts load them from the cache in ``~/.cache/uvms``). Meanwhile the page and
 ``/api/health`` answer (``status: "starting"`` with the phase, the kernels compiled so far and the
 one being compiled), every other route is a 503, and the terminal prints the progress.

@@ -38,7 +38,7 @@ def _cache_to_compile(tmp_path: Path) -> Path:
     return cache
 
 
-# a whole first start's compilation: about a minute on two idle cores, several on a shared, busy
+# a whole first start's compilation: one to two minutes on two idle cores, several on a shared, busy
 # machine (a timeout of the test, not a goal: those are in `uvms bench server`)
 COLD_STARTUP = 900.0
 
