@@ -17,7 +17,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from test_server_helpers import API_KEY, Served, bearer, served
+from test_server_helpers import API_KEY, Served, bearer, served, wait_for
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
@@ -55,15 +55,6 @@ def state(c: httpx.Client) -> dict[str, Any]:
     r = c.get("/api/state")
     assert r.status_code == 200, r.text
     return r.json()
-
-
-def wait_for(predicate: Any, what: str, timeout: float = 30.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if value := predicate():
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def ws_url(server: Served, path: str) -> str:
