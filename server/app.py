@@ -20,7 +20,6 @@ from server.services import Services
 from server.settings import Settings
 from server.startup import KernelWatch, Startup, plant_cached
 from server.state import SnapshotHub, StateCache
-from uvms import load_model
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +51,8 @@ def build_services(
 
 def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
     """The rest of the services around a started loop process."""
+    from uvms.model import load_model  # pinocchio and numba: in this thread, once the page answers
+
     # this process's copy of the model (the scene, the settings' sizes) runs some of the kernels
     # (its body terms): loaded meanwhile if they are cached, else once the loop process compiled
     # them (compiling them twice at once, on two cores with the loop process's own, cost a cold

@@ -27,14 +27,18 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from server.channel import CommandChannel
-from uvms import ControlConfig, Simulation, SimulationDiverged, Telemetry
 from uvms.control.config import CurrentConfig
-from uvms.workspace import Workspace
+from uvms.errors import SimulationDiverged
+
+if TYPE_CHECKING:
+    # the server's process reads snapshots and builds no simulation: no numba, no pinocchio
+    from uvms import ControlConfig, Simulation, Telemetry
+    from uvms.workspace import Workspace
 
 log = logging.getLogger(__name__)
 

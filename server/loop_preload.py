@@ -2,7 +2,7 @@
 
 Each loop process is a fork of that server (:func:`server.loop_process._context`), so it inherits
 what this import loaded: a process that starts many servers (the tests, the API's restarts)
-then builds each simulation in about 0.1 s instead of the ~4 s it takes a fresh process to
+then builds each simulation in about 0.1 s instead of the ~3 s it takes a fresh process to
 load some hundred kernels from numba's cache. Only when the cache holds them all: on a first
 start they are compiled in the loop process itself, which reports each kernel to the page and
 the terminal (the fork server cannot), and a later fork server (the next ``uvms serve``) finds

@@ -193,6 +193,7 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     The first steps load or compile the kernels: they are paid for here, before the clock starts.
     """
     from uvms import ControlConfig, Simulation, load_model
+    from uvms.telemetry import wire_values
 
     phase("loading the model")
     model = load_model(model_file)
@@ -203,6 +204,9 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     simulation.step()
     simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
     simulation.reset()
+    # and the state's wire values (the W_s distance kernel): the fork server's warm-up then leaves
+    # its loop processes nothing to load (it took each of them 0.5 s)
+    wire_values(simulation.telemetry, simulation.workspace)
     return simulation
 
 

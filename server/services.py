@@ -16,13 +16,14 @@ from server.loop_process import CommandLink, LoopProcess, LoopProcessGone
 from server.models import ErrorResponse
 from server.settings import Settings
 from server.state import SnapshotHub, StateCache
-from uvms import ControlConfig, Model
+from uvms.control.config import ControlConfig
 from uvms.errors import UVMSError
 
 if TYPE_CHECKING:
     from server.foxglove_bridge import FoxgloveBridge
     from server.runs import RunManager
     from server.scene import Scene
+    from uvms import Model
 
 T = TypeVar("T")
 

@@ -140,20 +140,21 @@ class Startup:
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
-        """Begin in the background."""
+        """Begin in the background (at once: the HTTP side answers while the thread imports numba)."""
         self._began = time.perf_counter()
-        self.watch.install()
-        if self._helper_wanted and not plant_cached():
-            self._start_helper()
         self._thread.start()
 
     def stop(self, timeout: float = 60.0) -> Any:
         """Wait for the build to end (it cannot be interrupted half-way); the services, if any were built."""
-        if self._helper is not None and self._helper.poll() is None:
-            self._helper.terminate()
+        self._end_helper()
         if self._thread.is_alive():
             self._thread.join(timeout)
+        self._end_helper()  # one the thread started while this waited
         return self.services
+
+    def _end_helper(self) -> None:
+        if self._helper is not None and self._helper.poll() is None:
+            self._helper.terminate()
 
     # -- the build thread -------------------------------------------------------------------------
     def _phase(self, text: str) -> None:
@@ -162,6 +163,11 @@ class Startup:
 
     def _run(self) -> None:
         try:
+            # numba and the kernels' modules (a second without bytecode): here, not before the
+            # server answers; the helper is started before this process compiles anything
+            self.watch.install()
+            if self._helper_wanted and not plant_cached():
+                self._start_helper()
             svc = self._build(self._phase, self.watch)
         except Exception as exc:  # shown on /api/health and the terminal; the HTTP side stays up
             log.exception("the simulator failed to start")

@@ -10,13 +10,12 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from uvms.errors import UVMSError
-from uvms.workspace import (
-    Workspace,
-    shipped_mesh_path,
-    shipped_workspace,
-)
+
+if TYPE_CHECKING:
+    from uvms.workspace import Workspace
 
 
 def add_workspace_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -61,6 +60,9 @@ MODEL_MESHES = ("thesis", "reference_arm", "bluerov2_alpha5")
 
 def run_structures(args: argparse.Namespace) -> int:
     """Handler of ``uvms workspace structures``."""
+    # imported by the handlers: every ``uvms`` command (``serve`` too) builds this parser
+    from uvms.workspace import Workspace, shipped_mesh_path
+
     for name in MODEL_MESHES:
         try:
             path = Workspace.write_structures(shipped_mesh_path(name))
@@ -75,6 +77,7 @@ def run_build(args: argparse.Namespace) -> int:
     """Handler of ``uvms workspace build``."""
     from uvms.control.config import ControlConfig
     from uvms.model import load_model
+    from uvms.workspace import shipped_workspace
     from uvms.workspace.generation import (
         DexterityOptions,
         DHArm,

@@ -15,9 +15,10 @@ import uvms
 import uvms.geometry.quaternion
 from uvms import kinematics
 from uvms.control import governor, reference, smc, vehicle, watchdog
+from uvms.control.command import FRAMES
 from uvms.control.config import THESIS, ControlConfig
 from uvms.dynamics import total
-from uvms.simulation import FRAMES, hard_stop_impulse
+from uvms.simulation import hard_stop_impulse
 
 MAX_ERROR = 0.10  # m, commanded vs measured, at every instant
 BACK_IN = 20.0  # s after the release

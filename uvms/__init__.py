@@ -6,44 +6,48 @@ and dynamics on pinocchio with compiled hydrodynamics, the integrator, and (in t
 modules) the controllers, the workspace and the scenario runner. It never imports the web stack.
 """
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from uvms import _numba_cache
+from uvms._lazy import exports
 
 _numba_cache.configure()
 
-from uvms.control.config import ControlConfig  # noqa: E402
-from uvms.dynamics.total import DynamicsTerms  # noqa: E402
-from uvms.errors import (  # noqa: E402
-    CommandError,
-    ConfigError,
-    ModelError,
-    SimulationDiverged,
-    UVMSError,
-    WorkspaceError,
-)
-from uvms.integrator import integrate  # noqa: E402
-from uvms.model import Data, Model, list_models, load_model  # noqa: E402
-from uvms.params import ModelParams  # noqa: E402
-from uvms.simulation import Simulation  # noqa: E402
-from uvms.telemetry import Telemetry  # noqa: E402
-from uvms.urdf import export_model  # noqa: E402
-from uvms.workspace import Workspace, shipped_workspace  # noqa: E402
-
 if TYPE_CHECKING:
+    from uvms.control.config import ControlConfig
+    from uvms.dynamics.total import DynamicsTerms
+    from uvms.errors import CommandError, ConfigError, ModelError, SimulationDiverged, UVMSError, WorkspaceError
+    from uvms.integrator import integrate
+    from uvms.model import Data, Model, list_models, load_model
+    from uvms.params import ModelParams
+    from uvms.simulation import Simulation
+    from uvms.telemetry import Telemetry
+    from uvms.urdf import export_model
+    from uvms.workspace import Workspace, shipped_workspace
     from uvms.workspace.generation import DHArm, generate_dexterous_workspace, thesis_workspace
 
-_LAZY = {"DHArm", "generate_dexterous_workspace", "thesis_workspace"}
-
-
-def __getattr__(name: str) -> Any:
-    # W_s generation needs trimesh and scipy (about 2 s to import): only who generates pays for it
-    if name in _LAZY:
-        from uvms.workspace import generation
-
-        return getattr(generation, name)
-    raise AttributeError(f"module 'uvms' has no attribute {name!r}")
-
+# imported on first use: ``import uvms.errors`` (the command line's first import) costs
+# milliseconds, not the 1.2 s of numba, pinocchio and the kernels' modules, and W_s generation's
+# trimesh and scipy (about 2 s more) are paid only by who generates
+__getattr__ = exports(
+    __name__,
+    {
+        "ControlConfig": "uvms.control.config",
+        "DynamicsTerms": "uvms.dynamics.total",
+        **dict.fromkeys(
+            ("CommandError", "ConfigError", "ModelError", "SimulationDiverged", "UVMSError", "WorkspaceError"),
+            "uvms.errors",
+        ),
+        "integrate": "uvms.integrator",
+        **dict.fromkeys(("Data", "Model", "list_models", "load_model"), "uvms.model"),
+        "ModelParams": "uvms.params",
+        "Simulation": "uvms.simulation",
+        "Telemetry": "uvms.telemetry",
+        "export_model": "uvms.urdf",
+        **dict.fromkeys(("Workspace", "shipped_workspace"), "uvms.workspace"),
+        **dict.fromkeys(("DHArm", "generate_dexterous_workspace", "thesis_workspace"), "uvms.workspace.generation"),
+    },
+)
 
 __all__ = [
     "CommandError",

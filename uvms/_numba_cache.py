@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -39,9 +40,11 @@ def configure() -> str:
         folder = Path(tempfile.gettempdir()) / "uvms" / folder.name
         folder.mkdir(parents=True, exist_ok=True)
     os.environ["NUMBA_CACHE_DIR"] = str(folder)
-    import numba
-
-    numba.config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]
+    # numba reads the variable when it is imported; only an earlier import needs telling
+    # (importing numba here would cost every ``import uvms`` half a second)
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.config.CACHE_DIR = str(folder)
     return str(folder)
 
 

@@ -217,12 +217,12 @@ class Model:
 
         D_lin and D_quad,ang are eq. 2.122's damping matrix built from the linear coefficients
         and from the angular quadratic coefficients alone (|V| = 1); they set the RK4 substep of
-        ``uvms.integrator``. Sampled at the initial configuration and at ``samples`` joint
-        configurations of a fixed-seed Halton sequence inside the limits, with a 10 % margin.
+        ``uvms.integrator``. Sampled at the initial configuration and at ``samples``
+        joint configurations drawn uniformly inside the limits (fixed seed), with a 10 % margin.
         """
-        from scipy.stats import qmc
-
-        Q = qmc.scale(qmc.Halton(d=self.n_joints, seed=0).random(samples), self.q_min, self.q_max)
+        # numpy's generator, not scipy.stats' Halton: importing scipy.stats took 1.2 s of every
+        # start, and for the reference model the bound is the same to 1e-15 either way
+        Q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (samples, self.n_joints))
         xi = self.xi0.copy()
         data = self.create_data()
         bounds = []

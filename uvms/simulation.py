@@ -39,6 +39,7 @@ import numpy as np
 from uvms import kinematics
 from uvms.actuation import ThrusterSet, allocate
 from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
+from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
 from uvms.dynamics.current import Water, WaterState
@@ -49,8 +50,6 @@ from uvms.integrator import integrate
 from uvms.kinematics import dh
 from uvms.model import Model, load_model
 from uvms.telemetry import Telemetry
-
-FRAMES = ("tool", "vehicle", "world")
 
 
 class EEPoses(NamedTuple):
@@ -118,45 +117,6 @@ class LoopState:
     limit_flags: int = 0
     holding: bool = False
     actuators_off: bool = False
-
-
-def tool_twist(
-    twist: Any, frame: str, R_0b: np.ndarray, R_be: np.ndarray, limits: tuple[float, float]
-) -> tuple[np.ndarray, bool]:
-    """Validate a pilot twist and express it as the end effector's body twist V_0e (tool frame).
-
-    ``frame`` says which axes the twist's linear and angular parts are written in: "tool" (F_e,
-    the thesis' body twist), "vehicle" (F_b) or "world" (F_0). In every frame the linear part is
-    the velocity of the end-effector origin. Each part is then clipped to its norm limit.
-
-    Returns:
-        (V_0e (6,), whether it was clipped).
-
-    Raises:
-        CommandError: not six finite numbers, or an unknown frame.
-    """
-    if frame not in FRAMES:
-        raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
-    try:
-        V = np.array(twist, dtype=float)
-    except (TypeError, ValueError):
-        raise CommandError(f"expected 6 numbers [vx, vy, vz, wx, wy, wz], got {twist!r}", loc=("twist",)) from None
-    if V.shape != (6,):
-        raise CommandError(f"expected 6 numbers [vx, vy, vz, wx, wy, wz], got shape {V.shape}", loc=("twist",))
-    vx, vy, vz, wx, wy, wz = V.tolist()
-    n_v = math.sqrt(vx * vx + vy * vy + vz * vz)
-    n_w = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if not (math.isfinite(n_v) and math.isfinite(n_w)):
-        raise CommandError(f"expected finite numbers, got {V.tolist()}", loc=("twist",))
-    if frame != "tool":
-        R = R_be if frame == "vehicle" else R_0b @ R_be
-        V = np.concatenate([R.T @ V[0:3], R.T @ V[3:6]])
-    clipped = n_v > limits[0] or n_w > limits[1]
-    if n_v > limits[0]:
-        V[0:3] *= limits[0] / n_v
-    if n_w > limits[1]:
-        V[3:6] *= limits[1] / n_w
-    return V, clipped
 
 
 class Simulation:

@@ -27,8 +27,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 
-from uvms.control.vehicle import Mode
-from uvms.geometry.quaternion import from_rotation
+from uvms.control.modes import Mode
 
 Kind = Literal["number", "flag", "pose", "mode", "text"]
 MODE_CODES = {m.value: i for i, m in enumerate(Mode)}  # the recorder's code of each Algorithm 1/2 mode
@@ -272,6 +271,9 @@ def _pose_columns(f: Field) -> tuple[Column, Column]:
         return getattr(tel, name)[0:3, 3].tolist()
 
     def quaternion(tel: Telemetry, ws: Any) -> Any:
+        # the compiled rotation helper (numba) only once a state is shown, not at import
+        from uvms.geometry.quaternion import from_rotation
+
         return from_rotation(getattr(tel, name)[0:3, 0:3]).tolist()
 
     attitude = f"{f.doc}: attitude in F_0, scalar-first [w, x, y, z]"

@@ -36,7 +36,7 @@ from server.models import (
     WsError,
 )
 from server.services import Services, await_action, services, ws_services
-from uvms.simulation import tool_twist
+from uvms.control.command import tool_twist
 
 router = APIRouter(prefix="/api/teleop", tags=["teleop"])
 

@@ -12,6 +12,8 @@ machine) it is a whole first start.
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -67,3 +69,17 @@ def test_the_page_and_health_answer_while_the_kernels_compile(tmp_path: Path) ->
         output = "".join(run.output)
         assert "kernels compiled" in output and "ready, the loop runs" in output, output
         assert "Traceback" not in output, output
+
+
+def test_the_server_answers_before_it_imports_numba_pinocchio_or_scipy() -> None:
+    """What ``uvms serve`` imports before it listens: the web stack and settings, not the simulation's.
+
+    A fresh process, as ``uvms serve`` starts: numba, pinocchio and scipy (about two seconds
+    without bytecode, as on a first start) come later, in the start's thread and the loop process.
+    """
+    code = (
+        "import sys, server.cli, server.main, uvicorn; from server.app import create_app; create_app(); "
+        "print(sorted(m for m in ('numba', 'pinocchio', 'scipy', 'trimesh', 'viser') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout

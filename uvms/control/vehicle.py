@@ -37,23 +37,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
+from uvms.control.modes import Mode
+
 if TYPE_CHECKING:
     from uvms.control.config import VehicleEventsConfig
     from uvms.workspace import Workspace
-
-
-class Mode(StrEnum):
-    """What an event-based command is doing."""
-
-    STILL = "still"
-    FOLLOWING = "following"
-    RETURNING = "returning"
 
 
 LINEAR = (

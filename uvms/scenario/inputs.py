@@ -33,9 +33,9 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from uvms import kinematics
+from uvms.control.command import FRAMES
 from uvms.errors import ConfigError
 from uvms.params import Fields
-from uvms.simulation import FRAMES
 from uvms.trajectory import (
     ORIENTATION_COLUMNS,
     POSITION_COLUMNS,

@@ -28,14 +28,16 @@ import copy
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from uvms.control.config import ControlConfig
 from uvms.errors import ConfigError, UVMSError
-from uvms.model import Model, list_models, load_model
 from uvms.params import Fields, read_toml
+
+if TYPE_CHECKING:
+    from uvms.model import Model
 
 TOP_KEYS = {
     "name", "description", "model", "duration", "dt", "initial_state", "current", "control", "input", "report"
@@ -170,6 +172,9 @@ def _build(table: dict[str, Any], path: Path | None, where: str, inputs: Any) ->
     top.reject_unknown(TOP_KEYS)
     base_dir = path.parent if path is not None else Path.cwd()
     model_ref = top.string("model", "reference")
+    # the model (pinocchio, the kernels) only when a scenario is read: a server lists them first
+    from uvms.model import list_models, load_model
+
     model = load_model(model_ref if model_ref in list_models() else base_dir / model_ref)
     duration = top.number("duration", model.duration, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
     dt = top.number("dt", model.dt, minimum=MIN_DT, maximum=MAX_DT)
