@@ -43,6 +43,7 @@ from server.loop_process import LoopProcess
 from server.models import MAX_CURRENT_SPEED
 from server.reader import SnapshotReader
 from uvms import Model
+from uvms.geometry import quaternion
 from uvms.geometry.quaternion import angle_between, from_rotation
 from uvms.kinematics.dh import row_parts
 from uvms.urdf import urdf_text
@@ -97,6 +98,52 @@ def robot_urdf(model: Model) -> yourdfpy.URDF:
     return urdf
 
 
+def _origin(joint: yourdfpy.Joint) -> np.ndarray:
+    return np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+
+
+def _unit(v: Any) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    return a / np.linalg.norm(a)
+
+
+class RobotView(ViserUrdf):
+    """viser's URDF view, turned to new joint angles by setting only what a joint angle moves.
+
+    ``ViserUrdf.update_cfg`` runs yourdfpy's forward kinematics and sets the position and the
+    attitude of every joint's frame, fixed ones too, each compared with ``np.allclose`` first: 65 %
+    of a scene frame's 17 ms, in the server's process (its GIL is the WebSockets'). A revolute
+    joint's frame keeps its position and turns about its axis, so :meth:`turn` sets the attitude
+    of the actuated joints' frames alone: the joint origin's, times exp(q_i axis_i / 2). Other
+    joints (prismatic, mimic) fall back to ``update_cfg``. It reads ViserUrdf's list of joint frames
+    (``_joint_frames``, ``_joint_map_values``: viser pinned by uv.lock);
+    ``tests/web/test_web_scene.py`` holds it to ``update_cfg``.
+    """
+
+    def __init__(self, server: viser.ViserServer, urdf: yourdfpy.URDF, root_node_name: str) -> None:
+        super().__init__(server, urdf, root_node_name=root_node_name)
+        order = {name: i for i, name in enumerate(urdf.actuated_joint_names)}
+        actuated = [(f, j) for f, j in zip(self._joint_frames, self._joint_map_values, strict=True) if j.name in order]
+        revolute = all(j.type in ("revolute", "continuous") and j.mimic is None for _, j in actuated)
+        self._turned = (
+            [(order[j.name], f, from_rotation(_origin(j)[0:3, 0:3]), _unit(j.axis)) for f, j in actuated]
+            if revolute
+            else None
+        )
+        self._Q = np.empty(4)
+
+    def turn(self, q: np.ndarray) -> None:
+        """Set the joint angles q (n,) [rad] (the URDF's actuated joints, in its order)."""
+        if self._turned is None:
+            self.update_cfg(q)
+            return
+        Q = self._Q
+        for i, frame, Q_origin, axis in self._turned:
+            quaternion.exp(float(q[i]) * axis, Q)
+            quaternion.mul(Q_origin, Q, Q)
+            frame.wxyz = Q.copy()
+
+
 Authorize = Callable[[str | None], None]  # raises server.auth.AccessError when refused
 
 
@@ -147,7 +194,7 @@ class Scene(SnapshotReader):
         )  # fmt: skip
         self._vehicle = s.add_frame("/vehicle", show_axes=True, axes_length=0.4 * k, axes_radius=0.015 * k)
         # the URDF's root link is F_b: its tree hangs under the vehicle frame, moved with it
-        self._robot = ViserUrdf(self.server, robot_urdf(self.model), root_node_name="/vehicle/robot")
+        self._robot = RobotView(self.server, robot_urdf(self.model), root_node_name="/vehicle/robot")
         self._robot.update_cfg(self.loop.snapshot.telemetry.xi[7:])
         ws = self.loop.snapshot.workspace
         self._ws = s.add_mesh_simple(
@@ -295,7 +342,7 @@ class Scene(SnapshotReader):
         with self.server.atomic():
             self._vehicle.position = p_b
             self._vehicle.wxyz = tel.xi[3:7]
-            self._robot.update_cfg(tel.xi[7:])
+            self._robot.turn(tel.xi[7:])
             self._ee.position, self._ee.wxyz = p_e, from_rotation(tel.ee_pose[0:3, 0:3])
             g_d = tel.ee_pose_desired
             self._ee_desired.position, self._ee_desired.wxyz = g_d[0:3, 3], from_rotation(g_d[0:3, 0:3])

@@ -10,7 +10,7 @@ WEB = ("fastapi", "starlette", "uvicorn", "viser", "server", "websockets", "pyda
 
 def test_import_uvms_loads_no_web_stack():
     code = (
-        "import sys, uvms, uvms.scenario, uvms.workspace.generation, uvms.bench\n"
+        "import sys, uvms, uvms.simulation, uvms.scenario, uvms.workspace.generation, uvms.bench\n"
         f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {WEB!r})\n"
         "print(','.join(bad))\n"
     )
