@@ -27,6 +27,11 @@ seconds, and prints one line per case with the goal beside each figure:
   load of other processes changes less than the wall time; and the warm start once more without
   bytecode (PYTHONDONTWRITEBYTECODE, as this sandbox sets it), to show that cost.
 
+One case more is flown as a pilot flies, with the 3D scene open in a browser (headless
+chromium, its WebGL drawn in software on a machine without a GPU: a load a pilot's GPU would
+take): the server then draws the scene 30 times a second, in the process that serves the
+WebSockets.
+
 The clients run in this process, the server in its own, both on this machine: on a small machine
 they compete for the same cores, which is the honest setting for a pilot's laptop. The
 subscribers decode only the fields they need (msgspec), as a lean client would.
@@ -35,6 +40,8 @@ subscribers decode only the fields they need (msgspec), as a lean client would.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import importlib.util
 import json
 import math
 import os
@@ -44,6 +51,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +60,9 @@ import numpy as np
 
 # (control period [s], state subscribers, goal of the command-to-state p99 [ms])
 CASES = ((0.008, 10, 30.0), (0.008, 50, 50.0), (0.002, 10, 30.0), (0.002, 50, 50.0))
+# and as a pilot flies: the 3D scene open in a browser (the server then draws it, 30 frames a second)
+VIEWED = ((0.008, 10, 30.0), (0.002, 10, 30.0))
+CHROMIUM = Path("/usr/bin/chromium")  # Debian's, as the browser tests use
 PILOT_RATE = 60.0  # Hz
 STATE_RATE = 60.0  # Hz
 STARTUP = 180.0  # s: the first start may compile kernels
@@ -73,8 +84,8 @@ class _Seen(msgspec.Struct):
     wall: float = 0.0
 
 
-def _start_server(period: float, runs_dir: str, root: str | None = None) -> tuple[subprocess.Popen[str], str]:
-    """``uvms serve`` on free ports; returns (process, base URL) once the loop runs.
+def _start_server(period: float, runs_dir: str, root: str | None = None) -> tuple[subprocess.Popen[str], str, str]:
+    """``uvms serve`` on free ports; returns (process, base URL, the 3D scene's URL) once the loop runs.
 
     ``root``: run the server of another source tree (a before/after comparison), else this one.
     """
@@ -86,7 +97,7 @@ def _start_server(period: float, runs_dir: str, root: str | None = None) -> tupl
     assert proc.stdout is not None
     end = time.monotonic() + STARTUP
     seen: list[str] = []
-    base = ""
+    base = scene = ""
     while time.monotonic() < end:
         line = proc.stdout.readline()
         if not line and proc.poll() is not None:
@@ -94,12 +105,14 @@ def _start_server(period: float, runs_dir: str, root: str | None = None) -> tupl
         seen.append(line)
         if m := re.search(r"simulator at (http://127\.0\.0\.1:\d+)/", line):
             base = m.group(1)
+        if m := re.search(r"3D scene at (http://127\.0\.0\.1:\d+/)", line):
+            scene = m.group(1)
         # the loop runs: "ready" (a server from before the background start: its scene's line)
         old_style = "3D scene at" in line and not any("starting (" in x for x in seen)
         if base and ("ready, the loop runs" in line or old_style):
             # keep reading its output, or a full pipe would block the server on its next log line
             threading.Thread(target=proc.stdout.read, daemon=True).start()
-            return proc, base
+            return proc, base, scene
     proc.kill()
     raise RuntimeError("uvms serve did not start:\n" + "".join(seen[-20:]))
 
@@ -377,12 +390,47 @@ def _pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else math.nan
 
 
-def _one(period: float, subscribers: int, goal_ms: float, duration: float, root: str | None = None) -> list[str]:
+@contextlib.contextmanager
+def _viewer(url: str) -> Iterator[None]:
+    """The 3D scene at ``url`` open in headless chromium (its own thread and process) while inside."""
+    from playwright.sync_api import sync_playwright
+
+    opened, done, failed = threading.Event(), threading.Event(), []
+
+    def view() -> None:
+        try:
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=str(CHROMIUM), args=["--no-sandbox"])
+                browser.new_page(viewport={"width": 1280, "height": 720}).goto(url)
+                opened.set()
+                done.wait()
+                browser.close()
+        except Exception as exc:  # reported by the case's line, not raised in a thread
+            failed.append(exc)
+            opened.set()
+
+    thread = threading.Thread(target=view, daemon=True)
+    thread.start()
+    opened.wait(60.0)
+    if failed:
+        raise RuntimeError(f"the scene viewer failed: {failed[0]}")
+    try:
+        time.sleep(3.0)  # the page loads the scene before the clock starts
+        yield
+    finally:
+        done.set()
+        thread.join(30.0)
+
+
+def _one(
+    period: float, subscribers: int, goal_ms: float, duration: float, root: str | None = None, viewed: bool = False
+) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="uvms-bench-") as runs_dir:
-        proc, base = _start_server(period, runs_dir, root)
+        proc, base, scene = _start_server(period, runs_dir, root)
         try:
             time.sleep(2.0)  # let the loop settle after start-up
-            r = asyncio.run(_load(base, duration, subscribers))
+            with _viewer(scene) if viewed else contextlib.nullcontext():
+                r = asyncio.run(_load(base, duration, subscribers))
             memory = _memory(proc.pid)
         finally:
             proc.terminate()
@@ -397,7 +445,7 @@ def _one(period: float, subscribers: int, goal_ms: float, duration: float, root:
     legs = _legs(r)
     lat = legs["total"]
     ms = period * 1e3
-    case = f"{ms:g} ms, {subscribers} subscribers"
+    case = f"{ms:g} ms, {subscribers} subscribers" + (", the 3D scene in a browser" if viewed else "")
     ok = "ok" if _pct(lat, 99) <= goal_ms else "MISSED"
     lines = [
         f"server {case}: command-to-state p50 {_pct(lat, 50):.1f} ms, p99 {_pct(lat, 99):.1f} ms, "
@@ -429,6 +477,13 @@ def bench_lines(duration: float = 30.0, root: str | None = None) -> list[str]:
     lines = []
     for period, subscribers, goal in CASES:
         lines.extend(_one(period, subscribers, goal, duration, root))
+    for period, subscribers, goal in VIEWED:
+        if not CHROMIUM.exists() or importlib.util.find_spec("playwright") is None:
+            lines.append(
+                f"server {period * 1e3:g} ms, the 3D scene in a browser: skipped (needs {CHROMIUM} and playwright)"
+            )
+            continue
+        lines.extend(_one(period, subscribers, goal, duration, root, viewed=True))
     lines.extend(startup_lines(root))
     load = os.getloadavg()
     lines.append(
