@@ -197,6 +197,9 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
 
     phase("loading the model")
     model = load_model(model_file)
+    # the plant's substep bound now, which compiles the body terms on a first start: the helper
+    # process meanwhile compiles what comes next here (uvms._numba_cache.warm_plant)
+    model.stiffness  # noqa: B018
     config = ControlConfig.of_model(model).replace(dt=dt)
     phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
     simulation = Simulation(model, config)

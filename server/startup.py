@@ -7,7 +7,8 @@ one being compiled), every other route is a 503, and the terminal prints the pro
 
 Compiling is spread over the cores: while this process builds the model and the closed loop (its
 own thread) and steps it, which compiles the kernels in the order a step calls them, a helper
-process compiles the end of that order (the plant, the SMC, the governor) into the same cache
+process compiles what this one needs after the model's kernels (W_s, the poses, the weighted
+inverse, the plant, the SMC) into the same cache
 (:func:`helper_command`, running ``uvms._numba_cache.warm_plant``), where this process
 then finds them. It is only started when the cache does not hold them yet.
 """

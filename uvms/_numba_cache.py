@@ -61,18 +61,24 @@ def cached(*kernels: object) -> bool:
     return True
 
 
-def warm_plant(model_path: str | None = None) -> None:
-    """Compile (or load) the kernels of the closed loop's back half, naming each on stdout.
+def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
+    """Compile (or load) the kernels of the server's simulation that it needs later, naming each on stdout.
 
-    ``uvms serve`` runs this in a helper process on a first start while it builds the simulation
-    and steps it once, which compiles every kernel in the order a step calls them: the model, W_s
-    and the kinematic control first, then the SMC, the plant and the governor. This process takes
-    the end of that order (the plant, the SMC, the governor, the redundancy resolution's inverse),
-    so that both cores compile and they meet half-way; both write into the same cache, and
-    whichever process comes second to a kernel loads it from there (at worst both compiled it:
-    never a wrong kernel, only a slower start).
+    ``uvms serve`` runs this in a helper process on a first start while it builds the simulation and
+    steps it once, which compiles every kernel in the order a step calls them: the model and its
+    body terms (the plant's substep bound), W_s and the poses, the kinematic control, then the SMC
+    and the plant. This process leaves the body terms to the server and takes the rest of that
+    order: W_s's distance and the poses (the server's next phase) and the weighted inverse (inside
+    the kinematic control) while the server compiles the body terms; then, once those are in the
+    cache (it waits up to ``wait`` seconds for them), the plant and the SMC, while the server
+    compiles the kinematic control. Measured on two cores (the server's ``build_simulation`` beside
+    this helper, ``numba:compile`` events): the simulation was built in 80 s, against 99 s when this
+    helper compiled the body terms too and then the plant. Both write into the same cache, and
+    whichever process comes second to a kernel loads it from there (at worst both compiled it: never
+    a wrong kernel, only a slower start).
     """
     import sys
+    import time
 
     from numba.core import event
 
@@ -91,24 +97,30 @@ def warm_plant(model_path: str | None = None) -> None:
     from uvms import kinematics
     from uvms.control import redundancy
     from uvms.control.config import ControlConfig
-    from uvms.dynamics import total
+    from uvms.dynamics import bodies, total
     from uvms.integrator import integrate
     from uvms.model import load_model
-    from uvms.simulation import Simulation
+    from uvms.simulation import EEPoses, Simulation, _workspace
 
+    # as the server's Simulation calls them (the same argument types: one compiled signature),
+    # without what needs the body terms (the stiffness, the vehicle's mass matrix)
     model = load_model(model_path)
     data = model.create_data()
+    config = ControlConfig.of_model(model)
+    _workspace(config)  # W_s with its distance
+    EEPoses.at(model, model.xi0.copy(), model.xi0.copy())
+    J = kinematics.ee_jacobian(model, data, model.xi0.copy())
+    kc = config.kinematic
+    redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
+    end = time.monotonic() + wait
+    while not cached(bodies.terms) and time.monotonic() < end:
+        time.sleep(0.2)
+    sim = Simulation(model, config)
+    st = sim.state()
     xi, zeta, tau, current = model.xi0.copy(), np.zeros(model.nv), np.zeros(model.nv), np.array([0.4, 0.1, 0.0])
     integrate(model, xi, zeta, tau, current, 0.008)
     total.mass_matrix(model, data, xi)
     total.dynamics_terms(model, data, xi, zeta, current)
     total.forward_dynamics(model, data, xi, zeta, tau, current)
-    # by now the server has built its Simulation (W_s, the poses): this one loads those kernels
-    sim = Simulation(model, ControlConfig.of_model(model))
-    st = sim.state()
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
-    # as Simulation.step calls them (the same argument types: one compiled signature)
-    J = kinematics.ee_jacobian(model, data, st.xi_d)
-    kc = sim.config.kinematic
-    redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
     sys.stdout.flush()

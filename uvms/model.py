@@ -18,6 +18,7 @@ in R^(6+n).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -83,6 +84,9 @@ class Data:
         return cls(pin_data, np.zeros(nq), np.zeros(square), np.zeros(nv), np.zeros(nv), terms)
 
 
+STIFFNESS_SAMPLES = 64  # joint configurations the stiffness bounds are sampled at
+
+
 class Model:
     """Immutable UVMS description: 6-DOF vehicle + n-joint DH arm with hydrodynamics.
 
@@ -107,7 +111,9 @@ class Model:
         env: [g, rho].
         pin_model: pinocchio model (gravity zero: restoring forces are computed per body).
         frame_ids: pinocchio frame ids of F_b, F_1..F_n; ee_frame_id: that of F_e = F_n.
-        stiffness: (lambda_lin, lambda_quad) bounds for the integrator's substeps [1/s].
+        stiffness: (lambda_lin, lambda_quad) bounds for the integrator's substeps [1/s], computed
+            at first use (it runs the body terms' kernel: a process that only shows the model,
+            or compiles other kernels first, does not wait for it).
     """
 
     def __init__(self, params: ModelParams) -> None:
@@ -138,7 +144,6 @@ class Model:
         self.joint_names = params.joint_names or tuple(f"joint{i + 1}" for i in range(self.n_joints))
         self._build_arrays()
         self._build_pinocchio()
-        self.stiffness = self._stiffness()
         self._frozen = True
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -212,17 +217,18 @@ class Model:
         self.frame_ids = tuple(frame_ids)
         self.ee_frame_id = frame_ids[-1]
 
-    def _stiffness(self, samples: int = 64) -> tuple[float, float]:
-        """Bounds (lambda_lin, lambda_quad) of |eig(M^-1 D_lin)|, |eig(M^-1 D_quad,ang)| over the joint space.
+    @cached_property
+    def stiffness(self) -> tuple[float, float]:
+        """Bounds (lambda_lin, lambda_quad) of |eig(M^-1 D_lin)|, |eig(M^-1 D_quad,ang)| over the joint space [1/s].
 
         D_lin and D_quad,ang are eq. 2.122's damping matrix built from the linear coefficients
         and from the angular quadratic coefficients alone (|V| = 1); they set the RK4 substep of
-        ``uvms.integrator``. Sampled at the initial configuration and at ``samples``
-        joint configurations drawn uniformly inside the limits (fixed seed), with a 10 % margin.
+        ``uvms.integrator``. Sampled at the initial configuration and at 64 joint configurations
+        drawn uniformly inside the limits (fixed seed), with a 10 % margin.
         """
         # numpy's generator, not scipy.stats' Halton: importing scipy.stats took 1.2 s of every
         # start, and for the reference model the bound is the same to 1e-15 either way
-        Q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (samples, self.n_joints))
+        Q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (STIFFNESS_SAMPLES, self.n_joints))
         xi = self.xi0.copy()
         data = self.create_data()
         bounds = []
