@@ -229,7 +229,7 @@ def serve_loop(
         channel = CommandChannel(deadman)
         loop = RealTimeLoop(simulation, channel)
         cache = StateCache(loop)
-        cache.get()  # compiles the W_s distance kernel now, before the clock starts
+        cache.get()  # the first state's JSON (kept for the first send): a failure is the start's, reported
     except Exception as exc:
         log.exception("the simulation failed to start")
         outbox.send(("failed", f"{type(exc).__name__}: {exc}"))

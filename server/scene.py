@@ -117,7 +117,7 @@ class RobotView(ViserUrdf):
     of the actuated joints' frames alone: the joint origin's, times exp(q_i axis_i / 2). Other
     joints (prismatic, mimic) fall back to ``update_cfg``. It reads ViserUrdf's list of joint frames
     (``_joint_frames``, ``_joint_map_values``: viser pinned by uv.lock);
-    ``tests/web/test_web_scene.py`` holds it to ``update_cfg``.
+    ``tests/server/test_scene_view.py`` holds it to ``update_cfg``.
     """
 
     def __init__(self, server: viser.ViserServer, urdf: yourdfpy.URDF, root_node_name: str) -> None:
