@@ -18,7 +18,7 @@ from server.routes import control, pages, results, runs, sim, state, teleop
 from server.runs import RunManager
 from server.services import Services
 from server.settings import Settings
-from server.startup import KernelWatch, Startup, plant_cached
+from server.startup import KernelWatch, Startup
 from server.state import SnapshotHub, StateCache
 
 log = logging.getLogger(__name__)
@@ -51,18 +51,12 @@ def build_services(
 
 def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
     """The rest of the services around a started loop process."""
-    from uvms.model import load_model  # pinocchio and numba: in this thread, once the page answers
-
-    # this process's copy of the model (the scene, the settings' sizes) runs some of the kernels
-    # (its body terms): loaded meanwhile if they are cached, else once the loop process compiled
-    # them (compiling them twice at once, on two cores with the loop process's own, cost a cold
-    # start tens of seconds)
-    model = load_model(settings.model) if plant_cached() else None
     if settings.viser:
         import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
     loop.wait_ready()
-    if model is None:
-        model = load_model(settings.model)
+    # this process's copy of the model (the scene, the settings' sizes) is the loop process's: a
+    # model built here ran kernels, and numba's start-up with them, on the start's busy cores
+    model = loop.model
     svc = Services(
         settings=settings, model=model, loop=loop, channel=loop.channel, lease=Lease(settings.lease_idle),
         cache=StateCache(loop), hub=SnapshotHub(loop), default_config=loop.config,

@@ -3,7 +3,8 @@
 Each loop process is a fork of that server (:func:`server.loop_process._context`), so it inherits
 what this import loaded: a process that starts many servers (the tests, the API's restarts)
 then builds each simulation in about 0.1 s instead of the ~3 s it takes a fresh process to
-load some hundred kernels from numba's cache. Only when the cache holds them all: on a first
+load some hundred kernels from numba's cache, and a loop process of the default model and period
+runs a copy of the warm-up's simulation itself, built by then. Only when the cache holds them all: on a first
 start they are compiled in the loop process itself, which reports each kernel to the page and
 the terminal (the fork server cannot), and a later fork server (the next ``uvms serve``) finds
 them cached.
@@ -12,15 +13,22 @@ them cached.
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 log = logging.getLogger(__name__)
+
+
+# the default model's simulation at the default period, built by the warm-up: a loop process of
+# those settings runs its own copy of it (server.loop_process._prebuilt)
+simulation: Any = None
 
 
 def _warm() -> None:
     from server.startup import loop_cached, warm_loop
 
+    global simulation
     if loop_cached():
-        warm_loop()
+        simulation = warm_loop()
 
 
 try:

@@ -213,6 +213,18 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     return simulation
 
 
+def _prebuilt(model_file: str | Path | None, dt: float) -> Any:
+    """The fork server's warmed-up simulation (``server.loop_preload``) if it is the one asked for, else None.
+
+    This process is a fork of that server, so the simulation is its own copy, in the state the
+    warm-up left it (reset): building another took a warm start 0.2 s more.
+    """
+    simulation = getattr(sys.modules.get("server.loop_preload"), "simulation", None)
+    if simulation is None or model_file is not None or simulation.config.dt != dt:
+        return None
+    return simulation
+
+
 def serve_loop(
     commands: Connection, states: Connection, model_file: str | Path | None, dt: float, deadman: float
 ) -> None:
@@ -225,7 +237,9 @@ def serve_loop(
     outbox = _Outbox(states)
     try:
         _watch_compiles(outbox)
-        simulation = build_simulation(model_file, dt, lambda text: outbox.send(("phase", text)))
+        simulation = _prebuilt(model_file, dt) or build_simulation(
+            model_file, dt, lambda text: outbox.send(("phase", text))
+        )
         channel = CommandChannel(deadman)
         loop = RealTimeLoop(simulation, channel)
         cache = StateCache(loop)
@@ -241,7 +255,9 @@ def serve_loop(
     snap = loop.snapshot
     outbox.send(("state", *_pack(snap, cache.get(snap)[1]), loop.stats()), snap.workspace)
     loop.start()
-    outbox.send(("ready", loop.started, simulation.config))
+    # the model goes once (30 kB): the server's copy (its scene, the settings' sizes) costs the
+    # server no second build of it (its pinocchio model, its kernels) while the start is busy
+    outbox.send(("ready", loop.started, simulation.config, simulation.model))
 
     try:
         while True:
@@ -344,6 +360,7 @@ class LoopProcess:
         self._stats: LoopStatistics | None = None
         self._snapshot: Snapshot | None = None
         self.config: Any = None  # the settings in force in the loop (a ControlConfig, after start)
+        self.model: Any = None  # the loop's uvms.Model (after start)
         self.started = 0.0  # the loop's wall-clock origin of the states [perf_counter s]
         self._phase: Callable[[str], None] | None = None
         self._compiling: Any = None
@@ -547,7 +564,7 @@ class LoopProcess:
             else:
                 self._progress(message)
         elif kind == "ready":
-            _, self.started, self.config = message
+            _, self.started, self.config, self.model = message
             self._ready.set()
         elif kind == "failed":
             self._failed = message[1]

@@ -242,19 +242,19 @@ def helper_command(model: str | None) -> list[str]:
     return [sys.executable, "-c", code, *([model] if model else [])]
 
 
-def warm_loop(helper: bool = False) -> None:
+def warm_loop(helper: bool = False) -> Any:
     """Load, or compile, the closed loop's kernels in this process, for the default model and period.
 
     The kernels' signatures depend on neither, so any model's simulation then finds them. With
     ``helper``, the helper process (:func:`helper_command`) compiles the plant's half meanwhile, on
-    the second core, as a first ``uvms serve`` does.
+    the second core, as a first ``uvms serve`` does. Returns the simulation (reset).
     """
     from server.loop_process import build_simulation
     from server.settings import Settings
 
     proc = subprocess.Popen(helper_command(None), stdout=subprocess.DEVNULL) if helper else None
     try:
-        build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
+        return build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
     finally:
         if proc is not None:
             proc.wait()

@@ -45,3 +45,26 @@ def test_cached_counts_a_kernel_once_it_is_compiled_into_this_cache(tmp_path, mo
     assert not cached(fresh_kernel.twice, np.sum)  # not a cached kernel: not in the cache
     Simulation(load_model()).step()
     assert loop_cached()
+
+
+def test_a_loop_process_of_the_default_settings_runs_the_fork_servers_simulation(tmp_path) -> None:
+    """The fork server's warm-up simulation serves a loop process of its settings, and no other."""
+    from server.loop_process import _prebuilt
+    from server.settings import Settings
+    from server.startup import warm_loop
+
+    dt = Settings.model_fields["control_period"].default
+    warm_loop()  # the kernels in the cache (a first test run compiles them), then the fork server's warm-up
+    import server.loop_preload as preload
+
+    if preload.simulation is None:  # imported before the kernels were cached: the warm-up did nothing
+        preload._warm()
+    sim = preload.simulation
+    assert sim is not None and sim.config.dt == dt and sim.telemetry.t == 0.0
+    assert _prebuilt(None, dt) is sim
+    assert _prebuilt(None, dt / 4) is None  # another period
+    assert _prebuilt(str(tmp_path / "other.toml"), dt) is None  # another model
+    with make_client(tmp_path) as c:  # and the server's copy of the model is the loop process's
+        svc = c.app.state.services  # type: ignore[attr-defined]
+        assert svc.model.n_joints == svc.loop.model.n_joints == sim.model.n_joints
+        assert c.get("/api/control/settings/ranges").status_code == 200
