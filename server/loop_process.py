@@ -200,6 +200,7 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     # the plant's substep bound now, which compiles the body terms on a first start: the helper
     # process meanwhile compiles what comes next here (uvms._numba_cache.warm_plant)
     model.stiffness  # noqa: B018
+    model.urdf  # noqa: B018  (the server's copy of the model comes with it)
     config = ControlConfig.of_model(model).replace(dt=dt)
     phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
     simulation = Simulation(model, config)

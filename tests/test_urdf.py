@@ -384,3 +384,18 @@ def test_workspace_generation_refuses_a_urdf_model_by_name(loaded):
 
     with pytest.raises(WorkspaceError, match="no DH table"):
         DHArm.from_model(loaded)
+
+
+@pytest.mark.parametrize("name", ["reference", "bluerov2-alpha5"])
+def test_a_model_pickled_after_its_first_use_carries_its_urdf(name) -> None:
+    """The server's copy of the model comes from its loop process with the URDF written (``Model.urdf``)."""
+    import pickle
+
+    from uvms.urdf import urdf_text
+
+    model = load_model(None if name == "reference" else name)
+    assert "urdf" not in pickle.loads(pickle.dumps(model)).__dict__  # written at first use only
+    text = model.urdf
+    copy_ = pickle.loads(pickle.dumps(model))
+    assert copy_.__dict__["urdf"] == text == urdf_text(model)
+    ET.fromstring(text.split("\n", 1)[1])  # well-formed

@@ -218,6 +218,18 @@ class Model:
         self.ee_frame_id = frame_ids[-1]
 
     @cached_property
+    def urdf(self) -> str:
+        """The model's URDF (:func:`uvms.urdf.urdf_text`), written once.
+
+        A copy of the model pickled after its first use carries it: the server's copy, from its
+        loop process, draws the robot without writing it again (which runs a kernel, and numba's
+        start-up with it, in a process that otherwise runs none while it starts).
+        """
+        from uvms.urdf import urdf_text
+
+        return urdf_text(self)
+
+    @cached_property
     def stiffness(self) -> tuple[float, float]:
         """Bounds (lambda_lin, lambda_quad) of |eig(M^-1 D_lin)|, |eig(M^-1 D_quad,ang)| over the joint space [1/s].
 

@@ -326,7 +326,7 @@ def export_model(model: Model, out: str | Path) -> Path:
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     urdf = d / f"{model.name}.urdf"
-    urdf.write_text(urdf_text(model))
+    urdf.write_text(model.urdf)
     toml = d / f"{model.name}.toml"
     header = (
         f"UVMS model {model.name!r}, exported from {model.source} by `uvms model export`.\n"

@@ -48,7 +48,7 @@ from scipy.spatial.transform import Rotation
 from uvms.kinematics import dh
 from uvms.model import Model
 from uvms.telemetry import MODE_CODES
-from uvms.urdf import joint_transforms, urdf_joints, urdf_text
+from uvms.urdf import joint_transforms, urdf_joints
 
 if TYPE_CHECKING:
     from uvms.scenario.runner import RunResult
@@ -144,7 +144,7 @@ class FoxgloveLog:
 
     def __init__(self, model: Model, context: foxglove.Context) -> None:
         self.model = model
-        self.urdf = urdf_text(model)
+        self.urdf = model.urdf
         self.joints = urdf_joints(model)
         self.root = model.bodies[0].name
         self.robot_description = foxglove.Channel(
