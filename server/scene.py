@@ -124,22 +124,21 @@ class RobotView(ViserUrdf):
         order = {name: i for i, name in enumerate(urdf.actuated_joint_names)}
         actuated = [(f, j) for f, j in zip(self._joint_frames, self._joint_map_values, strict=True) if j.name in order]
         revolute = all(j.type in ("revolute", "continuous") and j.mimic is None for _, j in actuated)
-        # (joint index, frame, the origin's attitude: R, then Q at the first turn, axis)
-        self._turned: list[tuple[int, Any, np.ndarray, np.ndarray]] | None = (
-            [(order[j.name], f, _origin(j)[0:3, 0:3], _unit(j.axis)) for f, j in actuated] if revolute else None
+        # here, not at the first frame: the first rotation kernel this process runs is numba's
+        # start-up (half a second), which belongs to the server's start; in the scene's first
+        # frame it starved the event loop that reads the pilot's WebSocket
+        self._turned = (
+            [(order[j.name], f, from_rotation(_origin(j)[0:3, 0:3]), _unit(j.axis)) for f, j in actuated]
+            if revolute
+            else None
         )
-        self._Q: np.ndarray | None = None
+        self._Q = np.empty(4)
 
     def turn(self, q: np.ndarray) -> None:
         """Set the joint angles q (n,) [rad] (the URDF's actuated joints, in its order)."""
         if self._turned is None:
             self.update_cfg(q)
             return
-        if self._Q is None:
-            # the rotation kernels at the first frame, not while the server starts (their first
-            # call is numba's start-up in this process, half a second)
-            self._turned = [(i, f, from_rotation(R), axis) for i, f, R, axis in self._turned]
-            self._Q = np.empty(4)
         Q = self._Q
         for i, frame, Q_origin, axis in self._turned:
             quaternion.exp(float(q[i]) * axis, Q)
