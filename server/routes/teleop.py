@@ -4,13 +4,6 @@ The teleop WebSocket reads messages as fast as they come and keeps only the late
 a burst of queued commands is never replayed one by one, and the deadman counts from when a
 message was *received*, so a command that waited longer than the deadman is dropped (answered
 ``stale``), not applied.
-
-When this process did not run for longer than the deadman (starved of CPU, stopped, a long
-pause of its own), the messages that queued up meanwhile are read afterwards as if they had just
-come: their age is unknown. The loop has stopped the UVMS by then (its deadman runs in the loop
-process), and replaying them would set it moving again on commands as old as the stall. So a
-stall longer than the deadman makes every message read after it stale, until the reader has
-drained the socket (it waited for a message that came after the stall).
 """
 
 from __future__ import annotations
@@ -50,10 +43,6 @@ router = APIRouter(prefix="/api/teleop", tags=["teleop"])
 WS_REVOKED = 4409  # close code: the lease was taken over (4000 + the HTTP status)
 WS_UNSUPPORTED = 1003  # close code: a binary frame (the protocol is JSON text)
 READ_SLICE = 0.002  # s the reader may drain queued messages before it lets other tasks run
-BEAT = 0.05  # s between the ticks that tell a stall of this process (a gap between two of them)
-# s a read must have waited for its message to show the socket drained after a stall: a shorter
-# wait may be the protocol's next read of what queued in the kernel (a pilot sends every 8-16 ms)
-DRAINED_WAIT = 0.001
 _IDENTITY = np.eye(3)
 
 
@@ -61,9 +50,7 @@ def _lease_error(exc: LeaseError) -> HTTPException:
     return http_error(AccessError(exc.status, str(exc))) if exc.status == 403 else HTTPException(exc.status, str(exc))
 
 
-def accept_command(
-    svc: Services, msg: TwistMessage, arrival: float | None = None, coalesced: int = 0, backlog: bool = False
-) -> CommandAck:
+def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = None, coalesced: int = 0) -> CommandAck:
     """Clip a validated twist to the configured maxima and hand it to the loop.
 
     Args:
@@ -71,8 +58,6 @@ def accept_command(
         msg: the command.
         arrival: ``time.perf_counter()`` when it was received (default: now).
         coalesced: earlier messages it replaced unanswered.
-        backlog: it queued up while this process stalled for longer than the deadman (its age is
-            unknown): dropped as stale.
     """
     kc = svc.loop.config.kinematic  # a frozen dataclass: safe to read from this thread
     # Norms do not depend on the axes they are written in, so clipping in the pilot's own frame
@@ -81,7 +66,7 @@ def accept_command(
     snap = svc.loop.snapshot
     now = time.perf_counter()
     arrival = now if arrival is None else arrival
-    stale = backlog or now - arrival > svc.channel.deadman
+    stale = now - arrival > svc.channel.deadman
     if not snap.estop and not stale:
         svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival)
     origin = svc.loop.started  # the clock of the states' `wall`: a client relates the two
@@ -198,62 +183,14 @@ class _Inbox:
     coalesced: int = 0
     closed: bool = False
     binary: bool = False
-    backlog: bool = False  # the latest queued up during a stall (see the module's docstring)
-    stalls: int = 0  # stalls longer than the deadman so far (the ticks count them)
-
-
-class _Stalls:
-    """Counts the stalls of this process longer than ``limit`` seconds while a teleop socket is open.
-
-    A tick every BEAT seconds: a gap between two ticks longer than ``limit`` is a stall.
-    """
-
-    def __init__(self, inbox: _Inbox, limit: float) -> None:
-        self._inbox, self._limit = inbox, limit
-        self._aio = asyncio.get_running_loop()
-        self._last = time.perf_counter()
-        self._handle = self._aio.call_later(BEAT, self._tick)
-
-    def _tick(self) -> None:
-        now = time.perf_counter()
-        if now - self._last > self._limit:
-            self._inbox.stalls += 1
-        self._last = now
-        self._handle = self._aio.call_later(BEAT, self._tick)
-
-    def stop(self) -> None:
-        self._handle.cancel()
-
-
-class _Waited:
-    """Set by the event loop's next round: the coroutine awaited meanwhile had to wait."""
-
-    flag = False
-
-    def set(self) -> None:
-        self.flag = True
 
 
 async def _read(websocket: WebSocket, inbox: _Inbox, arrived: asyncio.Event) -> None:
-    """Read messages as they come, keeping only the latest; yields to other tasks every READ_SLICE.
-
-    After a stall (``inbox.stalls`` grew) every message is backlog until a read had to wait
-    DRAINED_WAIT or longer for its message with no stall meanwhile: the socket was drained, that
-    message came after it.
-    """
-    aio = asyncio.get_running_loop()
+    """Read messages as they come, keeping only the latest; yields to other tasks every READ_SLICE."""
     slice_end = time.perf_counter() + READ_SLICE
-    seen, backlog = inbox.stalls, False
     while True:
-        waited, stalls, called = _Waited(), inbox.stalls, time.perf_counter()
-        mark = aio.call_soon(waited.set)  # runs only if receive() has to wait for a message
         message = await websocket.receive()
         now = time.perf_counter()
-        mark.cancel()
-        if inbox.stalls != seen:  # a stall since the last read (or during this one)
-            seen, backlog = inbox.stalls, True
-        elif backlog and waited.flag and now - called >= DRAINED_WAIT and stalls == inbox.stalls:
-            backlog = False
         if message["type"] == "websocket.disconnect":
             inbox.closed = True
             arrived.set()
@@ -265,7 +202,7 @@ async def _read(websocket: WebSocket, inbox: _Inbox, arrived: asyncio.Event) -> 
             return
         if inbox.text is not None:
             inbox.coalesced += 1
-        inbox.text, inbox.received, inbox.backlog = text, now, backlog
+        inbox.text, inbox.received = text, now
         arrived.set()
         if now > slice_end:  # a flood must not hold the event loop (the e-stop rides on it too)
             await asyncio.sleep(0)
@@ -304,7 +241,6 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
         await websocket.close(code=4000 + exc.status, reason=str(exc)[:120])
         return
     inbox, arrived = _Inbox(), asyncio.Event()
-    stalls = _Stalls(inbox, svc.channel.deadman)
     reader: asyncio.Task[None] | None = None
     try:
         await websocket.accept()
@@ -326,14 +262,13 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
             if inbox.binary:
                 await websocket.close(code=WS_UNSUPPORTED, reason="binary frames are not accepted: send JSON text")
                 return
-            text, received, coalesced, backlog = inbox.text, inbox.received, inbox.coalesced, inbox.backlog
+            text, received, coalesced = inbox.text, inbox.received, inbox.coalesced
             inbox.text, inbox.coalesced = None, 0
             if text is not None:
-                await websocket.send_text(_handle_message(svc, text, received, coalesced, backlog))
+                await websocket.send_text(_handle_message(svc, text, received, coalesced))
     except (WebSocketDisconnect, ConnectionError, RuntimeError):
         pass  # the client left mid-answer
     finally:
-        stalls.stop()
         if reader is not None:
             reader.cancel()
         detach()
@@ -342,10 +277,10 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
             svc.channel.stop()
 
 
-def _handle_message(svc: Services, text: str, received: float, coalesced: int, backlog: bool) -> str:
+def _handle_message(svc: Services, text: str, received: float, coalesced: int) -> str:
     """Validate one WebSocket message and apply it; the answer's JSON."""
     try:
         msg = TwistMessage.model_validate_json(text)
     except ValidationError as exc:
         return WsError(status=422, detail=validation_items(exc.errors(), ["body"])).model_dump_json()
-    return accept_command(svc, msg, received, coalesced, backlog).model_dump_json()
+    return accept_command(svc, msg, received, coalesced).model_dump_json()

@@ -98,50 +98,6 @@ def test_a_burst_of_queued_commands_stops_within_the_deadman(server: Served, htt
     assert moved < 0.3 * (stopped["t"] - start["t"]) + 0.05
 
 
-def test_commands_queued_while_the_server_stalled_are_dropped_not_replayed(server: Served, http: httpx.Client) -> None:
-    """A pilot streams at 60 Hz while the server's process is stopped for longer than the deadman.
-
-    The loop (its own process) stops the UVMS meanwhile; what queued up in the socket is as old as
-    the stall, so it is answered stale and not applied; the stream's next messages move it again.
-    """
-    import os
-    import signal
-
-    token = claim(http, force=True)
-    message = json.dumps({"twist": [0.2, 0, 0, 0, 0, 0], "frame": "world"})
-    acks: list[dict[str, Any]] = []
-    stalled = threading.Event()
-    with connect(ws_url(server, f"/api/teleop/ws?token={token}")) as ws:
-
-        def read() -> None:
-            try:
-                for text in ws:
-                    acks.append({**json.loads(text), "after_stall": stalled.is_set()})
-            except ConnectionClosed:
-                pass
-
-        reader = threading.Thread(target=read, daemon=True)
-        reader.start()
-        t_end = time.perf_counter() + 2.5
-        stop_at, resume_at = time.perf_counter() + 0.7, time.perf_counter() + 1.5  # a 0.8 s stall, deadman 0.3 s
-        while time.perf_counter() < t_end:
-            now = time.perf_counter()
-            if stop_at is not None and now >= stop_at:
-                os.kill(server.proc.pid, signal.SIGSTOP)
-                stop_at = None
-            if now >= resume_at and not stalled.is_set():
-                stalled.set()
-                os.kill(server.proc.pid, signal.SIGCONT)
-            ws.send(message)
-            time.sleep(1 / 60)
-        time.sleep(0.3)  # the last acks
-    before = [a for a in acks if not a["after_stall"]]
-    after = [a for a in acks if a["after_stall"]]
-    assert before and not any(a["stale"] for a in before)  # the stream before the stall applied
-    assert any(a["stale"] for a in after), after[:5]  # the backlog of the stall: dropped
-    assert not any(a["stale"] for a in after[-10:]), after[-10:]  # the stream's next messages: applied again
-
-
 # -- item 3: the e-stop overtakes queued actions ---------------------------------------------------
 def test_estop_takes_effect_at_the_next_tick_whatever_is_queued(http: httpx.Client) -> None:
     token = claim(http, force=True)
