@@ -54,8 +54,8 @@ def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str
     if settings.viser:
         import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
     loop.wait_ready()
-    # this process's copy of the model (the scene, the settings' sizes) is the loop process's: a
-    # model built here ran kernels, and numba's start-up with them, on the start's busy cores
+    # this process's copy of the model (the scene, the settings' sizes) is the loop process's:
+    # building a second one here cost the start's busy cores its pinocchio model and its kernels
     model = loop.model
     svc = Services(
         settings=settings, model=model, loop=loop, channel=loop.channel, lease=Lease(settings.lease_idle),

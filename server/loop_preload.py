@@ -3,11 +3,11 @@
 Each loop process is a fork of that server (:func:`server.loop_process._context`), so it inherits
 what this import loaded: a process that starts many servers (the tests, the API's restarts)
 then builds each simulation in about 0.1 s instead of the ~3 s it takes a fresh process to
-load some hundred kernels from numba's cache, and a loop process of the default model and period
-runs a copy of the warm-up's simulation itself, built by then. Only when the cache holds them all: on a first
-start they are compiled in the loop process itself, which reports each kernel to the page and
-the terminal (the fork server cannot), and a later fork server (the next ``uvms serve``) finds
-them cached.
+load some hundred kernels from numba's cache; a loop process of the default model and period
+builds none and runs its copy of the warm-up's simulation (:data:`simulation`). Only when the
+cache holds them all: on a first start they are compiled in the loop process itself, which
+reports each kernel to the page and the terminal (the fork server cannot), and a later fork
+server (the next ``uvms serve``) finds them cached.
 """
 
 from __future__ import annotations

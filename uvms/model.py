@@ -221,9 +221,8 @@ class Model:
     def urdf(self) -> str:
         """The model's URDF (:func:`uvms.urdf.urdf_text`), written once.
 
-        A copy of the model pickled after its first use carries it: the server's copy, from its
-        loop process, draws the robot without writing it again (which runs a kernel, and numba's
-        start-up with it, in a process that otherwise runs none while it starts).
+        A copy of the model pickled after its first use carries it: the server's copy, which
+        comes from its loop process, draws the robot without writing it again.
         """
         from uvms.urdf import urdf_text
 
