@@ -327,7 +327,7 @@ async def _load(base: str, duration: float, subscribers: int) -> dict[str, Any]:
                     t = time.perf_counter() - t0
                     twist = [0.05 * math.sin(t), 0.05 * math.cos(t), 0.0, 0.0, 0.0, 0.1 * math.sin(0.5 * t)]
                     sent[seq] = time.perf_counter()
-                    await ws.send(json.dumps({"twist": twist, "frame": "vehicle", "seq": seq}))
+                    await ws.send(json.dumps({"twist": twist, "frame": "vehicle", "seq": seq, "sent": sent[seq]}))
                     await asyncio.sleep(max(0.0, t0 + seq / PILOT_RATE - time.perf_counter()))
                 drainer.cancel()
 

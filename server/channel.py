@@ -38,6 +38,8 @@ class Command:
         arrival: ``time.perf_counter()`` when it was received.
         seq: the client's sequence number, if it sent one.
         arrival_sim: the simulation time when it was received [s].
+        sent: when it was sent, on the clock of ``arrival`` (<= arrival; where the client does not
+            say, its arrival): the deadman's wall-time start.
     """
 
     twist: np.ndarray
@@ -45,6 +47,7 @@ class Command:
     arrival: float
     seq: int | None = None
     arrival_sim: float = 0.0
+    sent: float = -np.inf
 
 
 Action = Callable[[], Any]
@@ -68,7 +71,13 @@ class CommandChannel:
 
     # -- pilot twist ------------------------------------------------------------------------------
     def put(
-        self, twist: np.ndarray, frame: str, seq: int | None = None, sim_time: float = 0.0, arrival: float | None = None
+        self,
+        twist: np.ndarray,
+        frame: str,
+        seq: int | None = None,
+        sim_time: float = 0.0,
+        arrival: float | None = None,
+        sent: float | None = None,
     ) -> None:
         """Replace the pilot's command (the previous one is dropped, never queued).
 
@@ -79,8 +88,11 @@ class CommandChannel:
             sim_time: the simulation time now (the loop's latest snapshot) [s].
             arrival: ``time.perf_counter()`` when the message was received (default: now); the
                 deadman counts from there, not from when it was handled.
+            sent: when the client sent it, on the same clock (``server.routes.teleop.SendClock``);
+                the deadman then counts from there (a message that sat queued is older than its arrival).
         """
-        command = Command(twist, frame, time.perf_counter() if arrival is None else arrival, seq, sim_time)
+        arrival = time.perf_counter() if arrival is None else arrival
+        command = Command(twist, frame, arrival, seq, sim_time, arrival if sent is None else min(sent, arrival))
         with self._lock:
             self._command = command
 
@@ -101,7 +113,7 @@ class CommandChannel:
         self.taken_arrival = None if command is None else command.arrival
         if command is None:
             return ZERO_TWIST, "tool", None
-        if now - command.arrival > self.deadman or sim_time - command.arrival_sim > self.deadman:
+        if now - command.sent > self.deadman or sim_time - command.arrival_sim > self.deadman:
             return ZERO_TWIST, "tool", command.seq
         return command.twist, command.frame, command.seq
 

@@ -297,10 +297,16 @@ class CommandLink:
         self.deadman = deadman
 
     def put(
-        self, twist: np.ndarray, frame: str, seq: int | None = None, sim_time: float = 0.0, arrival: float | None = None
+        self,
+        twist: np.ndarray,
+        frame: str,
+        seq: int | None = None,
+        sim_time: float = 0.0,
+        arrival: float | None = None,
+        sent: float | None = None,
     ) -> None:
         """Replace the pilot's command (see :meth:`server.channel.CommandChannel.put`)."""
-        self._send(("put", twist, frame, seq, sim_time, time.perf_counter() if arrival is None else arrival))
+        self._send(("put", twist, frame, seq, sim_time, time.perf_counter() if arrival is None else arrival, sent))
 
     def stop(self) -> None:
         """Zero the command now (release, WebSocket close, a new pilot)."""

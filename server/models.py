@@ -169,6 +169,22 @@ class TwistMessage(Request):
     )
 
 
+class TeleopFrame(TwistMessage):
+    """A message of the teleop WebSocket: a twist, stamped with when the client sent it."""
+
+    sent: float | None = Field(
+        None,
+        ge=0.0,
+        le=1e9,
+        allow_inf_nan=False,
+        description=(
+            "when the client sent it [s], on its own monotonic clock (any origin, e.g. the browser's "
+            "performance.now() / 1000): the deadman then counts from the sending, so a message that sat "
+            "queued (a stalled network or server) longer than the deadman is dropped, not applied"
+        ),
+    )
+
+
 class TeleopCommand(TwistMessage):
     """``POST /api/teleop/command``: a twist, with the lease token here or as the bearer token."""
 
@@ -187,7 +203,11 @@ class CommandAck(Payload):
     max_ee_rate: float = Field(description="[rad/s]")
     estop: bool = Field(description="the e-stop is engaged: the command is ignored until it is released")
     stale: bool = Field(
-        default=False, description="it waited longer than the deadman before it was handled: dropped, not applied"
+        default=False,
+        description=(
+            "it waited longer than the deadman before it was handled, counted from its `sent` where the "
+            "client stamps it, else from its receipt: dropped, not applied"
+        ),
     )
     coalesced: int = Field(
         default=0, ge=0, description="earlier messages that arrived meanwhile, replaced by this one unanswered"

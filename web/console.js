@@ -198,7 +198,8 @@
     ui.pending.set(ui.seq, { seq: ui.seq, tInput: ui.inputAt === null ? now : ui.inputAt, tSend: now });
     ui.inputAt = null;
     if (ui.pending.size > 200) ui.pending.delete(ui.pending.keys().next().value);
-    ws.send(JSON.stringify({ twist: tw, frame: $("frame").value, seq: ui.seq }));
+    // `sent`: the server ages the command from here, so one that sat queued past the deadman is dropped
+    ws.send(JSON.stringify({ twist: tw, frame: $("frame").value, seq: ui.seq, sent: now / 1000 }));
     ui.lastSend = now; ui.lastSent = tw.join(",");
     return true;
   }

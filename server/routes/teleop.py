@@ -3,12 +3,16 @@
 The teleop WebSocket reads messages as fast as they come and keeps only the latest (coalescing):
 a burst of queued commands is never replayed one by one, and the deadman counts from when a
 message was *received*, so a command that waited longer than the deadman is dropped (answered
-``stale``), not applied.
+``stale``), not applied. A message stamped with its client's send time (``TeleopFrame.sent``)
+is aged from its sending (:class:`SendClock`): one that sat queued while this process or the
+network stalled is dropped too, rather than setting a UVMS that the deadman stopped meanwhile
+moving again.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import time
 from dataclasses import dataclass
@@ -32,6 +36,7 @@ from server.models import (
     LeaseStatus,
     ReleaseRequest,
     TeleopCommand,
+    TeleopFrame,
     TwistMessage,
     WsError,
 )
@@ -50,7 +55,38 @@ def _lease_error(exc: LeaseError) -> HTTPException:
     return http_error(AccessError(exc.status, str(exc))) if exc.status == 403 else HTTPException(exc.status, str(exc))
 
 
-def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = None, coalesced: int = 0) -> CommandAck:
+class SendClock:
+    """A teleop client's send times on this process' clock (``time.perf_counter``), one per connection.
+
+    The client stamps a message with ``sent`` on its own monotonic clock, whose origin is unknown
+    here: received - sent = offset + delay, with delay >= 0 the time the message spent in
+    transit and queued. The smallest received - sent of the last ``WINDOW`` seconds estimates
+    offset (NTP's minimum filter: the quickest message waited least), so sent + offset is when
+    the message was sent, late by at most the quickest transit (a fraction of a millisecond on
+    loopback). The window lets the estimate follow a route that became slower for good;
+    it is far longer than any stall it is there to see through.
+    """
+
+    WINDOW = 60.0  # s
+
+    def __init__(self) -> None:
+        # (received, received - sent), both increasing from the oldest: the front is the minimum
+        self._best: collections.deque[tuple[float, float]] = collections.deque()
+
+    def sent(self, sent: float, received: float) -> float:
+        """When a message received at ``received`` was sent (<= received), from its stamp ``sent``."""
+        lag, best = received - sent, self._best
+        while best and best[-1][1] >= lag:
+            best.pop()
+        best.append((received, lag))
+        while best[0][0] < received - self.WINDOW:
+            best.popleft()
+        return min(received, sent + best[0][1])
+
+
+def accept_command(
+    svc: Services, msg: TwistMessage, arrival: float | None = None, coalesced: int = 0, sent: float | None = None
+) -> CommandAck:
     """Clip a validated twist to the configured maxima and hand it to the loop.
 
     Args:
@@ -58,6 +94,8 @@ def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = Non
         msg: the command.
         arrival: ``time.perf_counter()`` when it was received (default: now).
         coalesced: earlier messages it replaced unanswered.
+        sent: when it was sent, on the same clock (:class:`SendClock`; default: at its arrival).
+            The deadman counts from there.
     """
     kc = svc.loop.config.kinematic  # a frozen dataclass: safe to read from this thread
     # Norms do not depend on the axes they are written in, so clipping in the pilot's own frame
@@ -66,9 +104,9 @@ def accept_command(svc: Services, msg: TwistMessage, arrival: float | None = Non
     snap = svc.loop.snapshot
     now = time.perf_counter()
     arrival = now if arrival is None else arrival
-    stale = now - arrival > svc.channel.deadman
+    stale = now - (arrival if sent is None else min(sent, arrival)) > svc.channel.deadman
     if not snap.estop and not stale:
-        svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival)
+        svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival, sent)
     origin = svc.loop.started  # the clock of the states' `wall`: a client relates the two
     return CommandAck(
         seq=msg.seq, twist=twist.tolist(), frame=msg.frame, clipped=clipped,
@@ -211,7 +249,7 @@ async def _read(websocket: WebSocket, inbox: _Inbox, arrived: asyncio.Event) -> 
 
 @router.websocket("/ws")
 async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max_length=128)] = None) -> None:
-    """Stream :class:`TwistMessage` JSON (no token); each handled one is answered with a :class:`CommandAck`.
+    """Stream :class:`TeleopFrame` JSON (no token); each handled one is answered with a :class:`CommandAck`.
 
     The token comes in the query (``?token=``, browsers cannot set headers on a WebSocket) or as the
     bearer token. Refused before the handshake (HTTP 403) without the holder's token. Messages
@@ -240,7 +278,7 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
     except LeaseError as exc:
         await websocket.close(code=4000 + exc.status, reason=str(exc)[:120])
         return
-    inbox, arrived = _Inbox(), asyncio.Event()
+    inbox, arrived, clock = _Inbox(), asyncio.Event(), SendClock()
     reader: asyncio.Task[None] | None = None
     try:
         await websocket.accept()
@@ -265,7 +303,7 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
             text, received, coalesced = inbox.text, inbox.received, inbox.coalesced
             inbox.text, inbox.coalesced = None, 0
             if text is not None:
-                await websocket.send_text(_handle_message(svc, text, received, coalesced))
+                await websocket.send_text(_handle_message(svc, text, received, coalesced, clock))
     except (WebSocketDisconnect, ConnectionError, RuntimeError):
         pass  # the client left mid-answer
     finally:
@@ -277,10 +315,11 @@ async def teleop_ws(websocket: WebSocket, token: Annotated[str | None, Query(max
             svc.channel.stop()
 
 
-def _handle_message(svc: Services, text: str, received: float, coalesced: int) -> str:
+def _handle_message(svc: Services, text: str, received: float, coalesced: int, clock: SendClock) -> str:
     """Validate one WebSocket message and apply it; the answer's JSON."""
     try:
-        msg = TwistMessage.model_validate_json(text)
+        msg = TeleopFrame.model_validate_json(text)
     except ValidationError as exc:
         return WsError(status=422, detail=validation_items(exc.errors(), ["body"])).model_dump_json()
-    return accept_command(svc, msg, received, coalesced).model_dump_json()
+    sent = None if msg.sent is None else clock.sent(msg.sent, received)
+    return accept_command(svc, msg, received, coalesced, sent).model_dump_json()

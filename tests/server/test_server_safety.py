@@ -8,6 +8,7 @@ generous (a loaded 2-core machine), far below what the defects measured.
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -21,7 +22,10 @@ from test_server_helpers import API_KEY, Served, bearer, served, wait_for
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
+from server.settings import Settings
+
 LEASE_IDLE = 2.0  # s: short, so that the expiry is seen quickly
+DEADMAN = Settings.model_fields["deadman"].default  # s
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +100,42 @@ def test_a_burst_of_queued_commands_stops_within_the_deadman(server: Served, htt
     assert len(acks) < 20_000 and any(a.get("coalesced", 0) > 0 for a in acks)  # coalesced, not replayed
     moved = np.linalg.norm(np.subtract(stopped["ee_position"], start["ee_position"]))
     assert moved < 0.3 * (stopped["t"] - start["t"]) + 0.05
+
+
+def test_a_command_queued_past_the_deadman_while_the_server_stalled_is_dropped(
+    server: Served, http: httpx.Client
+) -> None:
+    """The server's process stalls (here stopped by SIGSTOP; in the field a swap storm or a debugger)
+    with the pilot's last command queued in its socket; the loop, in its own process, stops the
+    UVMS at the deadman meanwhile. When the server goes on, that command is older than the deadman
+    by its send time and must not set the UVMS moving again (before the fix it did, for 0.3 s)."""
+    token = claim(http, force=True)
+    move, zero = [0.3, 0, 0, 0, 0, 0], [0.0] * 6
+
+    def frame(twist: list[float], seq: int) -> str:
+        return json.dumps({"twist": twist, "frame": "world", "seq": seq, "sent": time.perf_counter()})
+
+    with connect(ws_url(server, f"/api/teleop/ws?token={token}")) as ws:
+        for seq in range(1, 11):  # stamped and answered at once: the server learns this clock
+            ws.send(frame(move if seq < 10 else zero, seq))
+            assert json.loads(ws.recv(timeout=30))["stale"] is False
+            time.sleep(0.01)
+        server.proc.send_signal(signal.SIGSTOP)
+        try:
+            ws.send(frame(move, 11))
+            time.sleep(3 * DEADMAN)
+        finally:
+            server.proc.send_signal(signal.SIGCONT)
+        ack = json.loads(ws.recv(timeout=30))
+        assert ack["seq"] == 11 and ack["stale"] is True, ack
+        for _ in range(10):  # the deadman's span: nothing moves
+            s = state(http)
+            assert not any(s["command"]) and s["command_seq"] != 11, s
+            time.sleep(DEADMAN / 5)
+        # the next fresh command is applied as ever
+        ws.send(frame(move, 12))
+        assert json.loads(ws.recv(timeout=30))["stale"] is False
+        wait_for(lambda: state(http)["command_seq"] == 12 or None, "the fresh command to be applied")
 
 
 # -- item 3: the e-stop overtakes queued actions ---------------------------------------------------

@@ -12,6 +12,7 @@ from server.channel import CommandChannel
 from server.lease import Lease, LeaseError
 from server.loop import Pacer
 from server.routes.runs import path_like
+from server.routes.teleop import SendClock
 from server.services import uvms_error_loc
 from server.settings import Settings
 from uvms import ConfigError
@@ -69,6 +70,37 @@ def test_channel_latest_wins_and_deadman() -> None:
     assert not np.any(twist) and seq == 2  # expired, still telling which command was last
     ch.stop()
     assert ch.take(time.perf_counter())[2] is None
+    # stamped with its sending: the deadman counts from there, not from its (later) arrival
+    ch.put(np.ones(6), "world", seq=3, arrival=10.0, sent=9.98)
+    assert ch.take(10.02)[0][0] == 1.0
+    twist, _, seq = ch.take(10.04)  # 0.04 s after its arrival, 0.06 s after its sending: dead
+    assert not np.any(twist) and seq == 3
+    ch.put(np.ones(6), "world", seq=4, arrival=10.0, sent=10.5)  # never later than its arrival
+    assert ch.take(10.04)[0][0] == 1.0 and not np.any(ch.take(10.06)[0])
+
+
+def test_send_clock_ages_a_message_from_its_sending() -> None:
+    clock = SendClock()
+    offset = 1000.0  # the server's clock minus the client's
+    # a steady stream, 1-3 ms in transit: each is dated back by its delay beyond the quickest
+    close = {"abs": 1e-9}
+    # a steady stream, 1-3 ms in transit: each is dated at its sending plus the quickest transit
+    # (the first alone: at its arrival)
+    for i, (transit, quickest) in enumerate([(0.003, 0.003), (0.001, 0.001), (0.002, 0.001), (0.001, 0.001)]):
+        sent = 5.0 + 0.03 * i
+        assert clock.sent(sent, sent + offset + transit) == pytest.approx(sent + offset + quickest, **close)
+    # one that sat queued for a second: dated back by that second
+    assert clock.sent(6.0, 6.0 + offset + 1.0) == pytest.approx(6.0 + offset + 0.001, **close)
+    # a quicker one lowers the estimate; a stamp can never put the sending after the arrival
+    assert clock.sent(6.1, 6.1 + offset + 0.0005) == pytest.approx(6.1 + offset + 0.0005, **close)
+    assert clock.sent(6.2, 6.2 + offset + 0.0007) == pytest.approx(6.2 + offset + 0.0005, **close)
+    assert clock.sent(6.3, 6.3 + offset - 0.5) == 6.3 + offset - 0.5  # its stamp says later: its arrival
+    # a route that became slower for good: it reads as queued, until the quicker stamps are older
+    # than the window; then its transit is the quickest again
+    late = 0.5
+    assert clock.sent(10.0, 10.0 + offset + late) == pytest.approx(10.0 + offset - 0.5, **close)
+    t = 6.3 + SendClock.WINDOW  # the quickest stamp (6.3's) was received a window and a second before
+    assert clock.sent(t, t + offset + late) == t + offset + late
 
 
 def test_channel_actions_run_in_order_and_report_errors() -> None:

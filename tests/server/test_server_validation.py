@@ -207,6 +207,7 @@ EXAMPLES: dict[type[BaseModel], dict[str, Any]] = {
         "revoked": "",
     },
     models.TwistMessage: {"twist": [0.1, 0, 0, 0, 0, -0.2], "frame": "vehicle", "seq": 4},
+    models.TeleopFrame: {"twist": [0.1, 0, 0, 0, 0, -0.2], "frame": "vehicle", "seq": 4, "sent": 12.5},
     models.TeleopCommand: {"twist": [0.1, 0, 0, 0, 0, 0], "frame": "world", "seq": None, "token": "abc"},
     models.CommandAck: {
         "seq": 1,
