@@ -52,7 +52,11 @@ def build_services(
 def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
     """The rest of the services around a started loop process."""
     if settings.viser:
-        import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
+        import server.scene  # viser is heavy: imported while the loop process builds
+
+        # and numba's start-up, which the scene's first rotation kernel pays (a second of CPU the
+        # first time a process runs a kernel), while this process waits for the loop's
+        server.scene.start_kernels()
     loop.wait_ready()
     # this process's copy of the model (the scene, the settings' sizes) is the loop process's:
     # building a second one here cost the start's busy cores its pinocchio model and its kernels

@@ -124,9 +124,8 @@ class RobotView(ViserUrdf):
         order = {name: i for i, name in enumerate(urdf.actuated_joint_names)}
         actuated = [(f, j) for f, j in zip(self._joint_frames, self._joint_map_values, strict=True) if j.name in order]
         revolute = all(j.type in ("revolute", "continuous") and j.mimic is None for _, j in actuated)
-        # here, not at the first frame: the first rotation kernel this process runs is numba's
-        # start-up (half a second), which belongs to the server's start; in the scene's first
-        # frame it starved the event loop that reads the pilot's WebSocket
+        # numba's start-up is paid before (start_kernels): in the scene's first frame it starved
+        # the event loop that reads the pilot's WebSocket
         self._turned = (
             [(order[j.name], f, from_rotation(_origin(j)[0:3, 0:3]), _unit(j.axis)) for f, j in actuated]
             if revolute
@@ -144,6 +143,15 @@ class RobotView(ViserUrdf):
             quaternion.exp(float(q[i]) * axis, Q)
             quaternion.mul(Q_origin, Q, Q)
             frame.wxyz = Q.copy()
+
+
+def start_kernels() -> None:
+    """Pay numba's start-up in this process now: the first kernel a process runs costs a second of CPU.
+
+    The server calls it while it waits for the loop process, so that the scene (whose rotations
+    are kernels) is not the one to pay it, between the loop's start and the server's ready.
+    """
+    from_rotation(np.eye(3))
 
 
 Authorize = Callable[[str | None], None]  # raises server.auth.AccessError when refused
