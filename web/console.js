@@ -282,6 +282,7 @@
         if (rec !== undefined && m.received !== undefined) clockSample(rec, performance.now(), m);
         ui.maxSpeed = m.max_ee_speed; ui.maxRate = m.max_ee_rate;
         if (m.estop && m.twist.some((x) => x !== 0)) say("E-stop engaged: command ignored.", "bad-text");
+        else if (m.stale) say("Command dropped: it reached the server later than the deadman (a stalled link or server).", "warn-text");
         else if (m.clipped) say("Command clipped to the speed limits.", "warn-text");
       } else if (m.type === "error") {
         say("Command refused: " + m.detail.map((d) => d.msg).join("; "), "bad-text");

@@ -63,11 +63,14 @@ class SendClock:
     transit and queued. The smallest received - sent of the last ``WINDOW`` seconds estimates
     offset (NTP's minimum filter: the quickest message waited least), so sent + offset is when
     the message was sent, late by at most the quickest transit (a fraction of a millisecond on
-    loopback). The window lets the estimate follow a route that became slower for good;
-    it is far longer than any stall it is there to see through.
+    loopback). The window lets the estimate follow a route that became slower for good, or a
+    client clock that stood still (a browser's ``performance.now`` does not advance while its
+    machine sleeps): until its quicker stamps are older than the window, such a client's commands
+    read as late and are dropped, the safe side. A stall longer than the window is not seen
+    through (its backlog reads as on time, as without stamps).
     """
 
-    WINDOW = 60.0  # s
+    WINDOW = 10.0  # s: a stall it sees through; how long a clock that stood still loses commands
 
     def __init__(self) -> None:
         # (received, received - sent), both increasing from the oldest: the front is the minimum
