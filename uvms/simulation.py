@@ -43,7 +43,7 @@ from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
 from uvms.dynamics.current import Water, WaterState
-from uvms.errors import CommandError, ConfigError
+from uvms.errors import CommandError, ConfigError, WorkspaceError
 from uvms.geometry.quaternion import from_rotation, rotation_matrix
 from uvms.geometry.se3 import homogeneous
 from uvms.integrator import integrate
@@ -168,7 +168,8 @@ class Simulation:
 
         Raises:
             ConfigError: the settings are for another number of joints than the model's.
-            WorkspaceError: the new W_i is not inside W_s (nothing is changed).
+            WorkspaceError: the new W_i is not inside W_s (nothing is changed), located at
+                ``control.vehicle_events.wi_radius``.
         """
         n = self.model.n_joints
         if config.n_joints != n:
@@ -180,7 +181,10 @@ class Simulation:
         ws = self.workspace
         vc = config.vehicle
         if not np.array_equal(ws.center, vc.ws_center) or ws.wi_radius != vc.wi_radius:
-            ws = ws.with_center(vc.ws_center, vc.wi_radius)  # raises before anything changes
+            try:
+                ws = ws.with_center(vc.ws_center, vc.wi_radius)  # raises before anything changes
+            except WorkspaceError as exc:  # located at the setting, as the parameter file names it
+                raise WorkspaceError(exc.msg, loc=("control", "vehicle_events", "wi_radius")) from None
         self.workspace = ws
         old: ControlConfig | None = getattr(self, "config", None)
         self.config = config

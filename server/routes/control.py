@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any, get_args
 
-import numpy as np
 from fastapi import APIRouter, Depends
 from pydantic import BaseModel
 
 from server.auth import REFUSALS, Control
 from server.models import ControlSettings, ControlSettingsPatch, ErrorResponse, SettingRanges, setting_ranges
 from server.services import Services, await_action, error, services, uvms_error_loc
-from uvms import ConfigError, ControlConfig, WorkspaceError
+from uvms import ConfigError, ControlConfig
 from uvms.control.config import Schema
 
 router = APIRouter(prefix="/api/control", tags=["control"])
@@ -70,12 +69,8 @@ async def patch_settings(body: ControlSettingsPatch, svc: Svc) -> ControlSetting
         except ConfigError as exc:
             loc, msg = uvms_error_loc(exc, ["body"])
             raise error(422, loc, msg) from None
-        vc = config.vehicle
-        if not np.array_equal(vc.ws_center, base.vehicle.ws_center) or vc.wi_radius != base.vehicle.wi_radius:
-            try:
-                svc.loop.snapshot.workspace.with_center(vc.ws_center, vc.wi_radius)
-            except WorkspaceError as exc:
-                raise error(422, ["body", "vehicle_events", "wi_radius"], str(exc)) from None
+        # W_i inside W_s is checked by the loop (Simulation.reconfigure, a 422 at wi_radius): a W_s
+        # query here ran on the event loop that also reads the pilot's WebSocket and the e-stop
         await await_action(svc.loop.reconfigure(config))
         return settings_payload(svc.loop.config)
 
