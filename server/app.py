@@ -39,7 +39,9 @@ def build_services(
     """
     if loop is None:
         phase("starting the simulation loop process")
-        loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
+        loop = LoopProcess(
+            settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper
+        )
         loop.start()
     loop.report_to(phase, watch)
     try:
@@ -52,15 +54,11 @@ def build_services(
 def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
     """The rest of the services around a started loop process."""
     if settings.viser:
-        import server.scene  # viser is heavy: imported while the loop process builds
-
-        # and numba's start-up, which the scene's first rotation kernel pays (a second of CPU the
-        # first time a process runs a kernel), while this process waits for the loop's
-        server.scene.start_kernels()
+        import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
     loop.wait_ready()
-    # this process's copy of the model (the scene, the settings' sizes) is the loop process's:
-    # building a second one here cost the start's busy cores its pinocchio model and its kernels
+    # the loop process's view of its model (server.views): this process builds no model of its own
     model = loop.model
+    assert model is not None  # ready
     svc = Services(
         settings=settings, model=model, loop=loop, channel=loop.channel, lease=Lease(settings.lease_idle),
         cache=StateCache(loop), hub=SnapshotHub(loop), default_config=loop.config,
@@ -80,7 +78,7 @@ def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str
         phase("starting the Foxglove server")
         from server.foxglove_bridge import FoxgloveBridge
 
-        svc.foxglove = FoxgloveBridge(loop, model, settings.host, settings.foxglove_port)
+        svc.foxglove = FoxgloveBridge(loop, model.model(), settings.host, settings.foxglove_port)
         svc.foxglove.start()
     return svc
 
@@ -131,10 +129,7 @@ def create_app(
 
             aio.call_soon_threadsafe(publish)
 
-        startup = Startup(
-            lambda phase, watch: build_services(settings, phase, watch, loop), ready, say,
-            helper=settings.compile_helper, model=None if settings.model is None else str(settings.model),
-        )  # fmt: skip
+        startup = Startup(lambda phase, watch: build_services(settings, phase, watch, loop), ready, say)
         app.state.startup = startup
         startup.start()
         try:

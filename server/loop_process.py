@@ -36,10 +36,12 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import json
 import logging
 import multiprocessing
 import queue
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -51,6 +53,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from server.views import ModelView, WorkspaceView
 
 if TYPE_CHECKING:
     from server.loop import LoopStatistics, Snapshot
@@ -75,7 +79,7 @@ class LoopProcessGone(RuntimeError):
 
 # the progress messages a start reports (kept until someone listens: the loop process may start
 # before the server's start-up reporting exists)
-_PROGRESS = ("phase", "compile", "compiled")
+_PROGRESS = ("phase", "compile", "compiled", "helper_compiled")
 
 
 def _pack(snap: Snapshot, wire: str) -> tuple[Any, ...]:
@@ -94,7 +98,8 @@ class _Outbox:
     def send(self, message: tuple[Any, ...], workspace: Any = None) -> None:
         with self._lock:
             if workspace is not None and workspace is not self._workspace:
-                self.conn.send(("workspace", workspace))
+                # its mesh, not its query structures: the server's process only draws it
+                self.conn.send(("workspace", WorkspaceView.of(workspace)))
                 self._workspace = workspace
             self.conn.send(message)
 
@@ -187,6 +192,36 @@ def _watch_compiles(outbox: _Outbox) -> None:
     event.register("numba:compile", _Listener())
 
 
+def _start_helper(model_file: str | Path | None, outbox: _Outbox) -> subprocess.Popen[str] | None:
+    """On a first start, the helper process that compiles the plant's kernels on the other core.
+
+    It runs ``server.startup.helper_command``; each kernel it compiles is told to the server (the
+    start's progress). None when the cache holds the plant's kernels already, or it cannot start.
+    """
+    from server.startup import helper_command, plant_cached
+
+    if plant_cached():
+        return None
+    try:
+        helper = subprocess.Popen(
+            helper_command(None if model_file is None else str(model_file)),
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        )  # fmt: skip
+    except OSError:
+        log.warning("could not start the kernel compiler helper; compiling in this process only")
+        return None
+    stdout = helper.stdout
+    assert stdout is not None
+
+    def read() -> None:
+        for line in stdout:
+            if line.startswith("compiled "):
+                outbox.send(("helper_compiled", line.split(" ", 1)[1].strip()))
+
+    threading.Thread(target=read, name="uvms-compile-helper", daemon=True).start()
+    return helper
+
+
 def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[str], None]) -> Any:
     """The server's :class:`uvms.Simulation` of ``model_file`` (None: the reference model) at period ``dt``, warmed up.
 
@@ -227,20 +262,27 @@ def _prebuilt(model_file: str | Path | None, dt: float) -> Any:
 
 
 def serve_loop(
-    commands: Connection, states: Connection, model_file: str | Path | None, dt: float, deadman: float
-) -> None:
-    """The loop process's body: build the simulation, run the loop, obey the server until ``quit`` or its end."""
+    commands: Connection, states: Connection, model_file: str | Path | None, dt: float, deadman: float,
+    compile_helper: bool = True,
+) -> None:  # fmt: skip
+    """The loop process's body: build the simulation, run the loop, obey the server until ``quit`` or its end.
+
+    With ``compile_helper``, a first start compiles the plant's kernels in a helper process
+    meanwhile (:func:`_start_helper`): this process has numba loaded, the server's has not.
+    """
     from server.channel import CommandChannel
     from server.loop import RealTimeLoop
     from server.state import StateCache
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the server, which ends this process in order
     outbox = _Outbox(states)
+    helper: subprocess.Popen[str] | None = None
     try:
         _watch_compiles(outbox)
-        simulation = _prebuilt(model_file, dt) or build_simulation(
-            model_file, dt, lambda text: outbox.send(("phase", text))
-        )
+        simulation = _prebuilt(model_file, dt)
+        if simulation is None:
+            helper = _start_helper(model_file, outbox) if compile_helper else None
+            simulation = build_simulation(model_file, dt, lambda text: outbox.send(("phase", text)))
         channel = CommandChannel(deadman)
         loop = RealTimeLoop(simulation, channel)
         cache = StateCache(loop)
@@ -249,6 +291,9 @@ def serve_loop(
         log.exception("the simulation failed to start")
         outbox.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
+    finally:
+        if helper is not None and helper.poll() is None:  # what it has not compiled yet, this process has
+            helper.terminate()
     publisher = _Publisher(loop, cache, outbox)
     loop.on_publish(publisher.wake.set)
     publisher.start()
@@ -256,9 +301,9 @@ def serve_loop(
     snap = loop.snapshot
     outbox.send(("state", *_pack(snap, cache.get(snap)[1]), loop.stats()), snap.workspace)
     loop.start()
-    # the model goes once (30 kB): the server's copy (its scene, the settings' sizes) costs the
-    # server no second build of it (its pinocchio model, its kernels) while the start is busy
-    outbox.send(("ready", loop.started, simulation.config, simulation.model))
+    # the model goes once, as a view (server.views): the server's process draws it and sizes the
+    # settings with it, and neither builds nor unpickles a model (its pinocchio model, its kernels)
+    outbox.send(("ready", loop.started, simulation.config, ModelView.of(simulation.model)))
 
     try:
         while True:
@@ -337,19 +382,20 @@ class LoopProcess:
         dt: the control period [s].
         deadman: the command channel's deadman [s].
         phase: told each phase of the start, in words (None: later, see :meth:`report_to`).
-        compiling: told of each kernel the loop process compiles (``started(name)``, ``ended()``:
-            a :class:`server.startup.KernelWatch`).
+        compiling: told of each kernel the loop process compiles (``started(name)``, ``ended()``,
+            and ``helper_compiled(name)`` for its helper's: a :class:`server.startup.KernelWatch`).
+        compile_helper: a first start compiles the plant's kernels in a helper process meanwhile.
     """
 
     def __init__(
         self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] | None = None,
-        compiling: Any = None,
+        compiling: Any = None, compile_helper: bool = True,
     ) -> None:  # fmt: skip
         ctx = _context()
         self._commands_in, self._commands = ctx.Pipe(duplex=False)
         self._states, self._states_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
-            target=serve_loop, args=(self._commands_in, self._states_out, model_file, dt, deadman),
+            target=serve_loop, args=(self._commands_in, self._states_out, model_file, dt, deadman, compile_helper),
             name="uvms-loop", daemon=True,
         )  # fmt: skip
         self._send_lock = threading.Lock()
@@ -367,7 +413,7 @@ class LoopProcess:
         self._stats: LoopStatistics | None = None
         self._snapshot: Snapshot | None = None
         self.config: Any = None  # the settings in force in the loop (a ControlConfig, after start)
-        self.model: Any = None  # the loop's uvms.Model (after start)
+        self.model: ModelView | None = None  # the loop's model (after start)
         self.started = 0.0  # the loop's wall-clock origin of the states [perf_counter s]
         self._phase: Callable[[str], None] | None = None
         self._compiling: Any = None
@@ -585,6 +631,8 @@ class LoopProcess:
             self._compiling.started(message[1])
         elif kind == "compiled" and self._compiling is not None:
             self._compiling.ended()
+        elif kind == "helper_compiled" and self._compiling is not None:
+            self._compiling.helper_compiled(message[1])
 
     def _unpack(self, fields: tuple[Any, ...], telemetry: Any, wire: str) -> Snapshot:
         from server.loop import Snapshot
@@ -611,4 +659,8 @@ class LoopProcess:
                 future.set_exception(LoopProcessGone(reason))
         self._pending.clear()
         if self._snapshot is not None:
-            self._publish(replace(self._snapshot, paused=True, diverged=True, reason=reason, wire=""))
+            shown: dict[str, Any] = {"paused": True, "diverged": True, "reason": reason}
+            # its state text says so too (this process cannot encode a state anew: it has the W_s's
+            # mesh, not its distance queries)
+            wire = json.dumps({**json.loads(self._snapshot.wire), **shown}) if self._snapshot.wire else ""
+            self._publish(replace(self._snapshot, paused=True, diverged=True, reason=reason, wire=wire))

@@ -48,7 +48,9 @@ def serve(args: argparse.Namespace) -> int:
     began = time.perf_counter()
     # first thing: the loop process imports the library and builds the simulation while this
     # process imports the web stack (two cores, two interpreters)
-    loop = LoopProcess(settings.model, settings.control_period, settings.deadman)
+    loop = LoopProcess(
+        settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper
+    )
     loop.start()
     import uvicorn
 

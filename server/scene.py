@@ -35,6 +35,7 @@ import trimesh
 import viser
 import viser.uplot
 import yourdfpy
+from scipy.spatial.transform import Rotation
 from viser.extras import ViserUrdf
 
 from server.auth import AccessError
@@ -42,10 +43,7 @@ from server.loop import Snapshot
 from server.loop_process import LoopProcess
 from server.models import MAX_CURRENT_SPEED
 from server.reader import SnapshotReader
-from uvms import Model
-from uvms.geometry import quaternion
-from uvms.geometry.quaternion import angle_between, from_rotation
-from uvms.kinematics.dh import row_parts
+from server.views import ModelView
 
 log = logging.getLogger(__name__)
 
@@ -76,14 +74,14 @@ def _behind(p_b: np.ndarray, k: float) -> tuple[tuple[float, float, float], tupl
     return (x, y, z), (u, v, w)
 
 
-def robot_urdf(model: Model) -> yourdfpy.URDF:
+def robot_urdf(model: ModelView) -> yourdfpy.URDF:
     """The model's URDF with its visuals: the file it was read from (meshes found beside it), or ``uvms.urdf``'s.
 
     A colour the URDF gives with alpha < 1 (the exported hull: the pilot looks at the arm through
     it) becomes a blended material: yourdfpy gives face colours, which viser's GLB draws opaque.
     """
-    if model.params.urdf is not None:
-        path = Path(model.params.urdf)
+    if model.urdf_file is not None:
+        path = Path(model.urdf_file)
         urdf = yourdfpy.URDF.load(str(path), filename_handler=partial(yourdfpy.filename_handler_magic, dir=path.parent))
     else:
         urdf = yourdfpy.URDF.load(StringIO(model.urdf))
@@ -113,7 +111,8 @@ class RobotView(ViserUrdf):
     attitude of every joint's frame, fixed ones too, each compared with ``np.allclose`` first: 65 %
     of a scene frame's 17 ms, in the server's process (its GIL is the WebSockets'). A revolute
     joint's frame keeps its position and turns about its axis, so :meth:`turn` sets the attitude
-    of the actuated joints' frames alone: the joint origin's, times exp(q_i axis_i / 2). Other
+    of the actuated joints' frames alone: the joint origin's, then the turn q_i about axis_i (all
+    joints in one call of scipy's ``Rotation``: the server's process runs no numba kernel). Other
     joints (prismatic, mimic) fall back to ``update_cfg``. It reads ViserUrdf's list of joint frames
     (``_joint_frames``, ``_joint_map_values``: viser pinned by uv.lock);
     ``tests/server/test_scene_view.py`` holds it to ``update_cfg``.
@@ -124,34 +123,30 @@ class RobotView(ViserUrdf):
         order = {name: i for i, name in enumerate(urdf.actuated_joint_names)}
         actuated = [(f, j) for f, j in zip(self._joint_frames, self._joint_map_values, strict=True) if j.name in order]
         revolute = all(j.type in ("revolute", "continuous") and j.mimic is None for _, j in actuated)
-        # numba's start-up is paid before (start_kernels): in the scene's first frame it starved
-        # the event loop that reads the pilot's WebSocket
-        self._turned = (
-            [(order[j.name], f, from_rotation(_origin(j)[0:3, 0:3]), _unit(j.axis)) for f, j in actuated]
-            if revolute
-            else None
-        )
-        self._Q = np.empty(4)
+        self._turned: tuple[np.ndarray, list[Any], Rotation, np.ndarray] | None = None
+        if revolute and actuated:
+            self._turned = (
+                np.array([order[j.name] for _, j in actuated]),
+                [f for f, _ in actuated],
+                Rotation.from_matrix(np.stack([_origin(j)[0:3, 0:3] for _, j in actuated])),
+                np.stack([_unit(j.axis) for _, j in actuated]),
+            )
 
     def turn(self, q: np.ndarray) -> None:
         """Set the joint angles q (n,) [rad] (the URDF's actuated joints, in its order)."""
         if self._turned is None:
             self.update_cfg(q)
             return
-        Q = self._Q
-        for i, frame, Q_origin, axis in self._turned:
-            quaternion.exp(float(q[i]) * axis, Q)
-            quaternion.mul(Q_origin, Q, Q)
-            frame.wxyz = Q.copy()
+        index, frames, R_origin, axes = self._turned
+        # every joint at once: the origin's attitude, then the turn q_i about axis_i
+        wxyz = (R_origin * Rotation.from_rotvec(np.asarray(q)[index, None] * axes)).as_quat(scalar_first=True)
+        for frame, Q in zip(frames, wxyz, strict=True):
+            frame.wxyz = Q
 
 
-def start_kernels() -> None:
-    """Pay numba's start-up in this process now: the first kernel a process runs costs a second of CPU.
-
-    The server calls it while it waits for the loop process, so that the scene (whose rotations
-    are kernels) is not the one to pay it, between the loop's start and the server's ready.
-    """
-    from_rotation(np.eye(3))
+def _attitudes(*g: np.ndarray) -> Rotation:
+    """The attitudes of homogeneous transforms (4, 4), as one ``Rotation`` of len(g)."""
+    return Rotation.from_matrix(np.stack([x[0:3, 0:3] for x in g]))
 
 
 Authorize = Callable[[str | None], None]  # raises server.auth.AccessError when refused
@@ -167,7 +162,7 @@ class Scene(SnapshotReader):
         authorize: checks a credential typed into the panel (the lease token or the API key).
     """
 
-    def __init__(self, loop: LoopProcess, model: Model, host: str, port: int, authorize: Authorize) -> None:
+    def __init__(self, loop: LoopProcess, model: ModelView, host: str, port: int, authorize: Authorize) -> None:
         self.loop = loop
         self.model = model
         self.authorize = authorize
@@ -188,13 +183,10 @@ class Scene(SnapshotReader):
         s = self.server.scene
         s.set_up_direction("+z")
         p0 = self.loop.snapshot.telemetry.xi[0:3]
-        box = self.model.params.vehicle_box
-        hull = np.asarray(VEHICLE_BOX if box is None else box, dtype=float)
+        box = self.model.vehicle_box
         # the view and frames drawn to the vehicle's and the arm's size (the thesis' UVMS: 1)
-        k = float(hull[0]) / VEHICLE_BOX[0]
-        parts = [row_parts(r) for r in self.model.chain]
-        reach = sum(float(np.linalg.norm(pre[0:3, 3]) + np.linalg.norm(post[0:3, 3])) for pre, _, post in parts)
-        reach /= REFERENCE_REACH
+        k = (VEHICLE_BOX if box is None else box)[0] / VEHICLE_BOX[0]
+        reach = self.model.reach / REFERENCE_REACH
         self._scale = k
         self.server.initial_camera.position, self.server.initial_camera.look_at = _behind(p0, k)
         s.configure_fog(6.0, 40.0, color=WATER)
@@ -353,9 +345,10 @@ class Scene(SnapshotReader):
             self._vehicle.position = p_b
             self._vehicle.wxyz = tel.xi[3:7]
             self._robot.turn(tel.xi[7:])
-            self._ee.position, self._ee.wxyz = p_e, from_rotation(tel.ee_pose[0:3, 0:3])
             g_d = tel.ee_pose_desired
-            self._ee_desired.position, self._ee_desired.wxyz = g_d[0:3, 3], from_rotation(g_d[0:3, 0:3])
+            Q_e, Q_d = _attitudes(tel.ee_pose, g_d).as_quat(scalar_first=True)
+            self._ee.position, self._ee.wxyz = p_e, Q_e
+            self._ee_desired.position, self._ee_desired.wxyz = g_d[0:3, 3], Q_d
             self._ws.color = WS_INSIDE if tel.inside_ws else WS_OUTSIDE
             if len(self._trail) >= 2:
                 trail = np.asarray(self._trail)
@@ -413,7 +406,8 @@ class Scene(SnapshotReader):
         """Append the plots' sample of this frame to their history."""
         g, g_d = tel.ee_pose, tel.ee_pose_desired
         e_p = 100.0 * float(np.linalg.norm(g_d[0:3, 3] - g[0:3, 3]))
-        e_r = float(np.degrees(angle_between(from_rotation(g_d[0:3, 0:3]), from_rotation(g[0:3, 0:3]))))
+        R_d, R = _attitudes(g_d, g)
+        e_r = float(np.degrees((R_d.inv() * R).magnitude()))
         kilo = np.linalg.norm(tel.tau.reshape(4, 3)[[0, 1]], axis=1) / 1e3  # force, moment
         self._history.append((tel.t, e_p, e_r, kilo[0], kilo[1], float(np.linalg.norm(tel.tau[6:])) / 1e3))
 

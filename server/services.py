@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from server.foxglove_bridge import FoxgloveBridge
     from server.runs import RunManager
     from server.scene import Scene
-    from uvms import Model
+    from server.views import ModelView
 
 T = TypeVar("T")
 
@@ -36,7 +36,7 @@ class Services:
     """Everything the routes use, built and torn down by the lifespan."""
 
     settings: Settings
-    model: Model  # this process's copy of the simulated model (the loop process has its own)
+    model: ModelView  # what this process knows of the simulated model (the loop process has the model)
     loop: LoopProcess
     channel: CommandLink
     lease: Lease

@@ -5,12 +5,13 @@ two cores; later starts load them from the cache in ``~/.cache/uvms``). Meanwhil
 ``/api/health`` answer (``status: "starting"`` with the phase, the kernels compiled so far and the
 one being compiled), every other route is a 503, and the terminal prints the progress.
 
-Compiling is spread over the cores: while this process builds the model and the closed loop (its
-own thread) and steps it, which compiles the kernels in the order a step calls them, a helper
-process compiles what this one needs after the model's kernels (W_s, the poses, the weighted
-inverse, the plant, the SMC) into the same cache
-(:func:`helper_command`, running ``uvms._numba_cache.warm_plant``), where this process
-then finds them. It is only started when the cache does not hold them yet.
+Compiling is spread over the cores: while the loop process builds the model and the closed loop
+and steps it, which compiles the kernels in the order a step calls them, a helper process it
+starts compiles what it needs after the model's kernels (W_s, the poses, the weighted inverse,
+the plant, the SMC) into the same cache (:func:`helper_command`, running
+``uvms._numba_cache.warm_plant``), where the loop process then finds them. It is only started
+when the cache does not hold them yet. Both report each kernel to this process (a
+:class:`KernelWatch`), which itself never imports numba.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class _Progress:
 
 
 class KernelWatch:
-    """Counts numba compilations in this process (and those a helper reports), naming the current one."""
+    """Counts the numba compilations the loop process and its helper report, naming the current one."""
 
     def __init__(self, on_change: Callable[[], None]) -> None:
         self.compiled = 0
@@ -48,21 +49,6 @@ class KernelWatch:
         self._depth = 0
         self._on_change = on_change
         self._lock = threading.Lock()
-
-    def install(self) -> None:
-        """Listen to numba's compile events from now on (process-wide)."""
-        from numba.core import event
-
-        watch = self
-
-        class _Listener(event.Listener):
-            def on_start(self, ev: Any) -> None:
-                watch.started(compiled_name(ev))
-
-            def on_end(self, ev: Any) -> None:
-                watch.ended()
-
-        event.register("numba:compile", _Listener())
 
     def started(self, name: str) -> None:
         """A kernel's compilation began."""
@@ -104,8 +90,6 @@ class Startup:
             and the :class:`KernelWatch` (told of compilations in other processes).
         ready: called with the services once they are up (in the build thread).
         say: prints a progress line (the terminal; None: quiet).
-        helper: start the helper process that compiles the plant's kernels when they are not cached.
-        model: the model file the server simulates (None: the reference model), for the helper.
     """
 
     def __init__(
@@ -113,20 +97,15 @@ class Startup:
         build: Callable[[Callable[[str], None], KernelWatch], Any],
         ready: Callable[[Any], None],
         say: Callable[[str], None] | None = None,
-        helper: bool = True,
-        model: str | None = None,
     ) -> None:
         self._build = build
         self._ready = ready
         self._say = say
-        self._helper_wanted = helper
-        self._model = model
         self._progress = _Progress()
         self._began = time.perf_counter()
         self._printed = 0.0
         self.watch = KernelWatch(self._changed)
         self._thread = threading.Thread(target=self._run, name="uvms-startup", daemon=True)
-        self._helper: subprocess.Popen[str] | None = None
         self.done = threading.Event()
         self.services: Any = None
 
@@ -147,15 +126,9 @@ class Startup:
 
     def stop(self, timeout: float = 60.0) -> Any:
         """Wait for the build to end (it cannot be interrupted half-way); the services, if any were built."""
-        self._end_helper()
         if self._thread.is_alive():
             self._thread.join(timeout)
-        self._end_helper()  # one the thread started while this waited
         return self.services
-
-    def _end_helper(self) -> None:
-        if self._helper is not None and self._helper.poll() is None:
-            self._helper.terminate()
 
     # -- the build thread -------------------------------------------------------------------------
     def _phase(self, text: str) -> None:
@@ -164,11 +137,6 @@ class Startup:
 
     def _run(self) -> None:
         try:
-            # numba and the kernels' modules (a second without bytecode): here, not before the
-            # server answers; the helper is started before this process compiles anything
-            self.watch.install()
-            if self._helper_wanted and not plant_cached():
-                self._start_helper()
             svc = self._build(self._phase, self.watch)
         except Exception as exc:  # shown on /api/health and the terminal; the HTTP side stays up
             log.exception("the simulator failed to start")
@@ -182,24 +150,6 @@ class Startup:
         self.watch.current = ""
         self._ready(svc)
         self.done.set()
-
-    def _start_helper(self) -> None:
-        try:
-            self._helper = subprocess.Popen(
-                helper_command(self._model), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-            )
-        except OSError:
-            log.warning("could not start the kernel compiler helper; compiling in this process only")
-            return
-        stdout = self._helper.stdout
-        assert stdout is not None
-
-        def read() -> None:
-            for line in stdout:
-                if line.startswith("compiled "):
-                    self.watch.helper_compiled(line.split(" ", 1)[1].strip())
-
-        threading.Thread(target=read, name="uvms-compile-helper", daemon=True).start()
 
     # -- the terminal -----------------------------------------------------------------------------
     def _changed(self) -> None:

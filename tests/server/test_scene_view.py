@@ -17,6 +17,7 @@ from viser.extras import ViserUrdf
 
 import uvms
 from server.scene import RobotView, robot_urdf
+from server.views import ModelView
 from uvms.geometry.quaternion import rotation_matrix
 
 
@@ -48,7 +49,7 @@ def _urdf(name: str) -> tuple[yourdfpy.URDF, np.ndarray, np.ndarray]:
     if name == "skewed":
         return yourdfpy.URDF.load(StringIO(SKEWED)), np.full(2, -2.0), np.full(2, 2.0)
     model = uvms.load_model(name)
-    return robot_urdf(model), model.q_min, model.q_max
+    return robot_urdf(ModelView.of(model)), model.q_min, model.q_max
 
 
 @pytest.mark.parametrize("name", ["reference", "bluerov2-alpha5", "skewed"])

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import importlib.metadata
 import json
 import signal
+import sys
 import time
 from collections.abc import Iterator
 
@@ -11,6 +14,7 @@ import httpx
 import pytest
 from test_server_helpers import Served, served
 from websockets.sync.client import connect
+from websockets.typing import Subprotocol
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +44,53 @@ def test_serve_drives_over_http_and_websocket(server: Served) -> None:
         assert s["command_seq"] == 3 and any(s["command"])
     r = http.post("/api/teleop/command", json={"token": token, "twist": [float("1e9")] + [0] * 5})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "twist"]
+    assert http.post("/api/teleop/release", json={"token": token}).status_code == 200
+
+
+VISER_PROTOCOL = Subprotocol(f"viser-v{importlib.metadata.version('viser')}")  # what viser's page sends
+
+
+def _libraries(pid: int) -> set[str]:
+    """The shared libraries a process has mapped (Linux: /proc/<pid>/maps)."""
+    with open(f"/proc/{pid}/maps") as maps:
+        return {line.split()[-1] for line in maps if ".so" in line}
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/<pid>/maps")
+def test_the_servers_process_runs_no_kernel_and_no_pinocchio(server: Served) -> None:
+    """The simulation's compiled parts live in the loop process; the server's holds views of its
+    model and W_s (server.views). Flown and viewed as a pilot would, it still maps neither numba's
+    LLVM nor pinocchio (which cost it 175 MB and a second of its start, and a first-use stall of
+    its event loop while a kernel loaded)."""
+    http = httpx.Client(base_url=server.base, timeout=30.0)
+    token = http.post("/api/teleop/claim", json={"pilot": "test"}).json()["token"]
+    pilot = {"Authorization": f"Bearer {token}"}
+    ws_base = server.base.replace("http://", "ws://")
+    # a browser on the 3D scene (it draws only for one), the pilot flying, settings changed
+    with (
+        connect(f"ws://127.0.0.1:{server.viser_port}/", subprotocols=[VISER_PROTOCOL]) as viewer,
+        connect(f"{ws_base}/api/teleop/ws?token={token}") as ws,
+    ):
+        for seq in range(1, 40):
+            ws.send(
+                json.dumps({"twist": [0.1, 0, 0, 0, 0, 0.2], "frame": "tool", "seq": seq, "sent": time.perf_counter()})
+            )
+            assert json.loads(ws.recv(timeout=30))["seq"] == seq
+            with contextlib.suppress(TimeoutError):
+                viewer.recv(timeout=0.02)  # the scene's frames
+        assert http.get("/api/state").status_code == 200
+        patch = {"vehicle_events": {"wi_radius": 0.2}, "smc": {"Kd": [50.0] * 12}}
+        assert http.patch("/api/control/settings", json=patch, headers=pilot).status_code == 200
+        assert (
+            http.patch("/api/control/settings", json={"vehicle_events": {"wi_radius": 0.9}}, headers=pilot).status_code
+            == 422
+        )
+        assert http.get("/api/control/settings/ranges").status_code == 200
+    assert http.post("/api/control/settings/defaults", headers=pilot).status_code == 200
+    http.post("/api/teleop/release", headers=pilot)
+    mapped = _libraries(server.proc.pid)
+    assert not [lib for lib in mapped if "llvmlite" in lib or "/numba/" in lib or "pinocchio" in lib], mapped
+    assert any("/numpy/" in lib for lib in mapped)  # the test sees the libraries it looks for
 
 
 def test_serve_stops_cleanly_on_interrupt(server: Served) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from collections.abc import Iterator
 from typing import Any
@@ -295,7 +296,7 @@ def test_the_state_carries_every_telemetry_field_and_matches_its_schema(tmp_path
     from test_server_helpers import make_client
 
     from server.state import state_model
-    from uvms import Telemetry
+    from uvms import Simulation, Telemetry
     from uvms.telemetry import FIELDS
 
     # every Telemetry field but the poses goes out under its own name; the poses as position + quaternion
@@ -311,5 +312,8 @@ def test_the_state_carries_every_telemetry_field_and_matches_its_schema(tmp_path
         assert c.get("/api/state").status_code == 200
         snap, text = svc.cache.get()
         sent = models.StateSnapshot.model_validate_json(text)
-        # the hot path's msgspec JSON is what the pydantic schema would send (the loop statistics are read later)
-        assert sent == state_model(snap, svc.loop).model_copy(update={"loop": sent.loop})
+        # the hot path's msgspec JSON is what the pydantic schema would send (the loop statistics are
+        # read later), with the loop's W_s (the server's process holds only its mesh: server.views)
+        workspace = Simulation(config=svc.loop.config).workspace
+        expected = state_model(dataclasses.replace(snap, workspace=workspace), svc.loop)
+        assert sent == expected.model_copy(update={"loop": sent.loop})
