@@ -358,15 +358,17 @@ class CommandLink:
         self._send(("stop",))
 
 
-def _context() -> Any:
+def _context(spawn: bool) -> Any:
     """Where a loop process comes from: forked from a clean server process that imported the library once.
 
     ``forkserver``: its server is started (like ``spawn``, a fresh interpreter: no threads, no
     state of this process) the first time and imports the loop's modules; each loop process is
     then a fork of it, with nothing to import. A process that starts several servers (the tests)
-    pays for the imports once. ``spawn`` where there is no fork (Windows).
+    pays for the imports once. ``spawn`` where there is no fork (Windows), or where a process
+    starts one loop only (``spawn``): a fork server would then be a third process, idle, holding
+    a copy of everything the loop process has.
     """
-    if "forkserver" not in multiprocessing.get_all_start_methods():
+    if spawn or "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
     preload = ["server.loop_process", "server.loop", "server.channel", "server.state", "uvms", "server.loop_preload"]
@@ -385,13 +387,15 @@ class LoopProcess:
         compiling: told of each kernel the loop process compiles (``started(name)``, ``ended()``,
             and ``helper_compiled(name)`` for its helper's: a :class:`server.startup.KernelWatch`).
         compile_helper: a first start compiles the plant's kernels in a helper process meanwhile.
+        spawn: the loop process is a fresh interpreter of its own, not a fork of the fork server
+            (:func:`_context`): for a process that starts one loop only, as ``uvms serve``.
     """
 
     def __init__(
         self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] | None = None,
-        compiling: Any = None, compile_helper: bool = True,
+        compiling: Any = None, compile_helper: bool = True, spawn: bool = False,
     ) -> None:  # fmt: skip
-        ctx = _context()
+        ctx = _context(spawn)
         self._commands_in, self._commands = ctx.Pipe(duplex=False)
         self._states, self._states_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(

@@ -47,9 +47,10 @@ def serve(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     # first thing: the loop process imports the library and builds the simulation while this
-    # process imports the web stack (two cores, two interpreters)
+    # process imports the web stack (two cores, two interpreters); spawned, as the only loop
+    # process this server starts (no fork server beside it)
     loop = LoopProcess(
-        settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper
+        settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper, spawn=True
     )
     loop.start()
     import uvicorn
