@@ -135,6 +135,11 @@ def create_app(
         try:
             yield
         finally:
+            if loop is not None and not startup.done.is_set():
+                # stopped while starting (Ctrl-C during a first start's compiling): the loop process
+                # goes first, which ends the start's wait for it (it waited a minute for the compile)
+                startup.cancel()
+                await asyncio.to_thread(loop.stop)
             svc = await asyncio.to_thread(startup.stop)
             if svc is not None:
                 await svc.hub.stop()

@@ -205,7 +205,7 @@ def _start_helper(model_file: str | Path | None, outbox: _Outbox) -> subprocess.
     try:
         helper = subprocess.Popen(
             helper_command(None if model_file is None else str(model_file)),
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         )  # fmt: skip
     except OSError:
         log.warning("could not start the kernel compiler helper; compiling in this process only")
@@ -472,14 +472,18 @@ class LoopProcess:
             raise RuntimeError(self._failed or self._gone)
 
     def stop(self, timeout: float = STOP_TIMEOUT) -> None:
-        """Stop the loop and its process (terminated if it does not end in ``timeout`` seconds)."""
+        """Stop the loop and its process (terminated if it does not end in ``timeout`` seconds).
+
+        A loop process that is still building its simulation (a first start compiles for a minute)
+        reads no command: it is terminated at once, and its compiler helper with it.
+        """
         self._stopping = True
         with contextlib.suppress(LoopProcessGone):
             self._send(("quit",))
         if self._starter.ident is not None:
             self._starter.join(timeout)
         if self._process.pid is not None:
-            self._process.join(timeout)
+            self._process.join(timeout if self._ready.is_set() else 0.0)
             if self._process.is_alive():
                 self._process.terminate()
                 self._process.join(timeout)
@@ -592,6 +596,7 @@ class LoopProcess:
         self._process.join(STOP_TIMEOUT)
         if self._stopping:
             self._gone = "the simulation loop process was stopped"
+            self._ready.set()  # a start still waiting for it ends (wait_ready raises)
         else:
             self._lost(f"the simulation loop process ended (exit code {self._process.exitcode})")
 

@@ -108,6 +108,7 @@ class Startup:
         self._thread = threading.Thread(target=self._run, name="uvms-startup", daemon=True)
         self.done = threading.Event()
         self.services: Any = None
+        self._cancelled = False
 
     # -- what the routes read ---------------------------------------------------------------------
     def status(self) -> StartupStatus:
@@ -124,6 +125,10 @@ class Startup:
         self._began = time.perf_counter()
         self._thread.start()
 
+    def cancel(self) -> None:
+        """The server stops before the start ended: if the start now fails, that is no news."""
+        self._cancelled = True
+
     def stop(self, timeout: float = 60.0) -> Any:
         """Wait for the build to end (it cannot be interrupted half-way); the services, if any were built."""
         if self._thread.is_alive():
@@ -139,6 +144,10 @@ class Startup:
         try:
             svc = self._build(self._phase, self.watch)
         except Exception as exc:  # shown on /api/health and the terminal; the HTTP side stays up
+            if self._cancelled:  # the server stops: the start's end is no failure to report
+                self._progress.phase = "stopped"
+                self.done.set()
+                return
             log.exception("the simulator failed to start")
             self._progress.error = f"{type(exc).__name__}: {exc}"
             self._progress.phase = "failed"
@@ -186,9 +195,18 @@ def loop_cached() -> bool:
 
 
 def helper_command(model: str | None) -> list[str]:
-    """The helper process's command line: it compiles the plant's half of the kernels (``model`` None: reference)."""
+    """The helper process's command line: it compiles the plant's half of the kernels (``model`` None: reference).
+
+    Start it with its stdin a pipe from the starting process: it ends when that pipe closes,
+    so that a starter that is terminated (a server stopped during a first start) does not leave
+    it compiling on its own.
+    """
     # -c, not -m: ``import uvms`` has imported uvms._numba_cache already (runpy would warn)
-    code = "import sys; from uvms._numba_cache import warm_plant; warm_plant(*sys.argv[1:])"
+    code = (
+        "import os, sys, threading; "
+        "threading.Thread(target=lambda: (sys.stdin.read(), os._exit(0)), daemon=True).start(); "
+        "from uvms._numba_cache import warm_plant; warm_plant(*sys.argv[1:])"
+    )
     return [sys.executable, "-c", code, *([model] if model else [])]
 
 
@@ -202,9 +220,11 @@ def warm_loop(helper: bool = False) -> Any:
     from server.loop_process import build_simulation
     from server.settings import Settings
 
-    proc = subprocess.Popen(helper_command(None), stdout=subprocess.DEVNULL) if helper else None
+    proc = subprocess.Popen(helper_command(None), stdin=subprocess.PIPE, stdout=subprocess.DEVNULL) if helper else None
     try:
         return build_simulation(None, Settings.model_fields["control_period"].default, lambda _: None)
     finally:
         if proc is not None:
-            proc.wait()
+            proc.wait()  # its stdin open until it is done: closed, the helper would end at once
+            assert proc.stdin is not None
+            proc.stdin.close()

@@ -12,12 +12,14 @@ machine) it is a whole first start.
 from __future__ import annotations
 
 import shutil
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import httpx
+import pytest
 from test_server_helpers import served
 
 from uvms._numba_cache import configure
@@ -83,3 +85,42 @@ def test_the_server_answers_before_it_imports_numba_pinocchio_or_scipy() -> None
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (Linux: /proc/<pid>/task/*/children)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            out += [int(child), *_descendants(int(child))]
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][0] not in "ZX"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_an_interrupt_during_a_first_start_ends_the_server_and_its_compilers(tmp_path: Path) -> None:
+    """A new user who gives up on a first start (Ctrl-C while the kernels compile) gets the prompt
+    back at once, with no loop process or compiler helper left running (before the fix, the server
+    waited for the loop process's compile, 75 s on this machine, and the helper went on)."""
+    cache = tmp_path / "empty-cache"
+    cache.mkdir()
+    with served(tmp_path / "runs", env={"NUMBA_CACHE_DIR": str(cache)}, ready=False) as run:
+        http = httpx.Client(base_url=run.base, timeout=60.0)
+        end = time.monotonic() + COLD_STARTUP
+        while http.get("/api/health").json()["startup"]["kernels_compiled"] == 0 and time.monotonic() < end:
+            time.sleep(0.2)
+        below = _descendants(run.proc.pid)
+        assert len(below) >= 3, below  # the resource tracker, the loop process and its helper
+        run.proc.send_signal(signal.SIGINT)
+        assert run.proc.wait(timeout=30) in (0, 130)
+        deadline = time.monotonic() + 10.0
+        while any(map(_running, below)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [pid for pid in below if _running(pid)], below
+        assert "Traceback" not in "".join(run.output), "".join(run.output)
