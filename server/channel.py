@@ -38,8 +38,8 @@ class Command:
         arrival: ``time.perf_counter()`` when it was received.
         seq: the client's sequence number, if it sent one.
         arrival_sim: the simulation time when it was received [s].
-        sent: when it was sent, on the clock of ``arrival`` (<= arrival; where the client does not
-            say, its arrival): the deadman's wall-time start.
+        sent: when it was sent, on the clock of ``arrival`` (<= arrival; None: the client did not
+            say, its arrival counts): the deadman's wall-time start.
     """
 
     twist: np.ndarray
@@ -47,7 +47,7 @@ class Command:
     arrival: float
     seq: int | None = None
     arrival_sim: float = 0.0
-    sent: float = -np.inf
+    sent: float | None = None
 
 
 Action = Callable[[], Any]
@@ -92,7 +92,7 @@ class CommandChannel:
                 the deadman then counts from there (a message that sat queued is older than its arrival).
         """
         arrival = time.perf_counter() if arrival is None else arrival
-        command = Command(twist, frame, arrival, seq, sim_time, arrival if sent is None else min(sent, arrival))
+        command = Command(twist, frame, arrival, seq, sim_time, None if sent is None else min(sent, arrival))
         with self._lock:
             self._command = command
 
@@ -113,7 +113,8 @@ class CommandChannel:
         self.taken_arrival = None if command is None else command.arrival
         if command is None:
             return ZERO_TWIST, "tool", None
-        if now - command.sent > self.deadman or sim_time - command.arrival_sim > self.deadman:
+        start = command.arrival if command.sent is None else command.sent
+        if now - start > self.deadman or sim_time - command.arrival_sim > self.deadman:
             return ZERO_TWIST, "tool", command.seq
         return command.twist, command.frame, command.seq
 

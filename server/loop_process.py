@@ -235,7 +235,7 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     # the plant's substep bound now, which compiles the body terms on a first start: the helper
     # process meanwhile compiles what comes next here (uvms._numba_cache.warm_plant)
     model.stiffness  # noqa: B018
-    model.urdf  # noqa: B018  (the server's copy of the model comes with it)
+    model.urdf  # noqa: B018  (written once here: the server's view of the model carries it, server.views)
     config = ControlConfig.of_model(model).replace(dt=dt)
     phase("building the workspace W_s and the closed loop (the first start compiles their kernels)")
     simulation = Simulation(model, config)
@@ -668,8 +668,10 @@ class LoopProcess:
                 future.set_exception(LoopProcessGone(reason))
         self._pending.clear()
         if self._snapshot is not None:
-            shown: dict[str, Any] = {"paused": True, "diverged": True, "reason": reason}
+            lost = replace(self._snapshot, paused=True, diverged=True, reason=reason)
             # its state text says so too (this process cannot encode a state anew: it has the W_s's
             # mesh, not its distance queries)
-            wire = json.dumps({**json.loads(self._snapshot.wire), **shown}) if self._snapshot.wire else ""
-            self._publish(replace(self._snapshot, paused=True, diverged=True, reason=reason, wire=wire))
+            if lost.wire:
+                shown = {"paused": True, "diverged": True, "reason": reason}
+                lost = replace(lost, wire=json.dumps({**json.loads(lost.wire), **shown}))
+            self._publish(lost)

@@ -221,8 +221,8 @@ class Model:
     def urdf(self) -> str:
         """The model's URDF (:func:`uvms.urdf.urdf_text`), written once.
 
-        A copy of the model pickled after its first use carries it: the server's copy, which
-        comes from its loop process, draws the robot without writing it again.
+        A copy of the model pickled after its first use carries it: the server's loop process
+        writes it once and hands it on (``server.views.ModelView``) without writing it again.
         """
         from uvms.urdf import urdf_text
 

@@ -107,7 +107,8 @@ def accept_command(
     snap = svc.loop.snapshot
     now = time.perf_counter()
     arrival = now if arrival is None else arrival
-    stale = now - (arrival if sent is None else min(sent, arrival)) > svc.channel.deadman
+    sent = arrival if sent is None else min(sent, arrival)
+    stale = now - sent > svc.channel.deadman
     if not snap.estop and not stale:
         svc.channel.put(twist, msg.frame, msg.seq, snap.telemetry.t, arrival, sent)
     origin = svc.loop.started  # the clock of the states' `wall`: a client relates the two
