@@ -188,10 +188,12 @@ def plant_cached() -> bool:
 
 def loop_cached() -> bool:
     """Whether the numba cache holds the whole closed loop's kernels (a start then compiles nothing of it)."""
+    from uvms import closed_loop
     from uvms._numba_cache import cached
     from uvms.control import period, smc
 
-    return plant_cached() and cached(period.kinematic_control, period.resolve_reference, smc._control)
+    kernels = (period.kinematic_control, period.resolve_reference, smc._control, closed_loop.advance)
+    return plant_cached() and cached(*kernels)
 
 
 def helper_command(model: str | None) -> list[str]:

@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from uvms.model import Data, Model, list_models, load_model
     from uvms.params import ModelParams
     from uvms.simulation import Simulation
+    from uvms.simulation_batch import SimulationBatch
     from uvms.telemetry import Telemetry
     from uvms.urdf import export_model
     from uvms.workspace import Workspace, shipped_workspace
@@ -42,6 +43,7 @@ __getattr__ = exports(
         **dict.fromkeys(("Data", "Model", "list_models", "load_model"), "uvms.model"),
         "ModelParams": "uvms.params",
         "Simulation": "uvms.simulation",
+        "SimulationBatch": "uvms.simulation_batch",
         "Telemetry": "uvms.telemetry",
         "export_model": "uvms.urdf",
         **dict.fromkeys(("Workspace", "shipped_workspace"), "uvms.workspace"),
@@ -60,6 +62,7 @@ __all__ = [
     "ModelError",
     "ModelParams",
     "Simulation",
+    "SimulationBatch",
     "SimulationDiverged",
     "Telemetry",
     "UVMSError",

@@ -106,6 +106,7 @@ def main(sections: list[str] | None = None, extra: dict[str, Callable[[], list[s
         "dynamics": lambda: dynamics_lines(model),
         "workspace": workspace_bench.bench_lines,
         "closed_loop": lambda: closed_loop_lines(model),
+        "batch": lambda: batch_lines(model),
         "actuation": actuation_lines,
         "scenario": scenario_lines,
         "mujoco": lambda: mujoco_lines(model),
@@ -156,6 +157,31 @@ def closed_loop_lines(model: Model) -> list[str]:
             f"closed loop, one control period dt = {dt * 1e3:.0f} ms:          {t:8.1f} us/period  "
             f"({dt / (t * 1e-6):.0f}x real time, goals >= {factor}x and <= {cost:.0f} us; the plant step in it "
             f"{plant:.1f} us, the rest {t - plant:.1f} us)"
+        )
+    return lines
+
+
+BATCH_SIZE = 64  # issue 16: the batch's throughput against as many separate Simulation.step calls
+BATCH_GOAL = 5.0
+
+
+def batch_lines(model: Model) -> list[str]:
+    """SimulationBatch(64).step against 64 Simulation.step calls, flying the same twists at 8 ms and 2 ms."""
+    from uvms.control.config import ControlConfig
+    from uvms.simulation_batch import SimulationBatch
+
+    lines = []
+    for dt in PERIOD_GOALS:
+        sim, twist = _flying(model, dt)
+        single = per_call_us(partial(sim.step, twist), min_time=1.0)
+        batch = SimulationBatch(BATCH_SIZE, model, ControlConfig.of_model(model).replace(dt=dt))
+        twists = np.tile(twist, (BATCH_SIZE, 1))
+        for _ in range(round(1.0 / dt)):
+            batch.step(twists)
+        per_uvms = per_call_us(partial(batch.step, twists), min_time=1.0) / BATCH_SIZE
+        lines.append(
+            f"SimulationBatch({BATCH_SIZE}).step, dt = {dt * 1e3:.0f} ms:          {per_uvms:8.1f} us per UVMS-period  "
+            f"(Simulation.step {single:.1f} us: {single / per_uvms:.1f}x the throughput, goal >= {BATCH_GOAL:.0f}x)"
         )
     return lines
 

@@ -193,9 +193,14 @@ def integrate(
         xi_next, zeta_next,
     )  # fmt: skip
     if n < 0:
-        what = "a non-finite state" if n == -1 else f"more than {MAX_SUBSTEPS} substeps (runaway velocity)"
-        raise SimulationDiverged(
-            f"integration produced {what} within a step of {dt} s "
-            f"(max |zeta_i| = {np.abs(zeta).max():.3g}, max |tau_i| = {np.abs(tau).max():.3g})"
-        )
+        raise diverged(n, dt, zeta, tau)
     return xi_next, zeta_next
+
+
+def diverged(status: int, dt: float, zeta: np.ndarray, tau: np.ndarray) -> SimulationDiverged:
+    """The error of an :func:`rk4` step that returned ``status`` < 0 from velocity zeta under tau."""
+    what = "a non-finite state" if status == -1 else f"more than {MAX_SUBSTEPS} substeps (runaway velocity)"
+    return SimulationDiverged(
+        f"integration produced {what} within a step of {dt} s "
+        f"(max |zeta_i| = {np.abs(zeta).max():.3g}, max |tau_i| = {np.abs(tau).max():.3g})"
+    )

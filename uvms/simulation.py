@@ -36,9 +36,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from uvms import kinematics
+from uvms import closed_loop
 from uvms.actuation import ThrusterSet, allocate
-from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
+from uvms.control import governor, redundancy, reference, smc, vehicle, watchdog
 from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
@@ -46,31 +46,43 @@ from uvms.dynamics.current import Water, WaterState
 from uvms.errors import CommandError, ConfigError, WorkspaceError
 from uvms.geometry.quaternion import from_rotation, rotation_matrix
 from uvms.geometry.se3 import homogeneous
-from uvms.integrator import integrate
+from uvms.integrator import diverged, integrate
 from uvms.kinematics import dh
 from uvms.model import Model, load_model
 from uvms.telemetry import Telemetry
 
 
 class EEPoses(NamedTuple):
-    """The end effector's forward kinematics of a loop state, each (4, 4).
+    """The end effector's forward kinematics of a loop state: ``all`` = [g_be (not kept), g_0e, g_be_d, g_0e_d].
 
-    Attributes:
-        g_0e: measured, at xi.
-        g_be_d, g_0e_d: of the reference, at xi_d.
+    g_0e is measured, at xi; g_be_d and g_0e_d are the reference's, at xi_d. One array, the
+    layout ``uvms.closed_loop.advance`` writes: a period allocates it once.
     """
 
-    g_0e: np.ndarray
-    g_be_d: np.ndarray
-    g_0e_d: np.ndarray
+    all: np.ndarray
+
+    @property
+    def g_0e(self) -> np.ndarray:
+        """Measured, at xi (4, 4)."""
+        return self.all[1]
+
+    @property
+    def g_be_d(self) -> np.ndarray:
+        """The reference's in F_b, at xi_d (4, 4)."""
+        return self.all[2]
+
+    @property
+    def g_0e_d(self) -> np.ndarray:
+        """The reference's in F_0, at xi_d (4, 4)."""
+        return self.all[3]
 
     @classmethod
     def at(cls, m: Model, xi: np.ndarray, xi_d: np.ndarray) -> EEPoses:
         """The poses at the measured configuration xi and the reference xi_d."""
-        g = np.empty((4, 4, 4))  # g_be (not kept), g_0e, g_be_d, g_0e_d: one allocation a period
+        g = np.empty((4, 4, 4))
         dh.ee_poses(m.chain, xi, g[0], g[1])
         dh.ee_poses(m.chain, xi_d, g[2], g[3])
-        return cls(g[1], g[2], g[3])
+        return cls(g)
 
 
 class PlantStep(NamedTuple):
@@ -235,10 +247,29 @@ class Simulation:
         self._event_parameters = vehicle.parameters(vc)
         self._ws_arrays = (*ws.query_arrays, ws.center, ws.wi_radius)
         self._watchdog_limits = watchdog.bounds(config.watchdog)
+        m, sc = self.model, config.smc
+        stiffness = np.array(m.stiffness, dtype=float)
+        self._model_arrays = (m.chain, m.body_array, m.added_mass_origin, m.env, m.rigid_inertia_origin, stiffness)
+        k = sc.estimate_scale
+        # in the order of uvms.closed_loop's constants
+        scalars = [
+            sc.lam,
+            sc.c,
+            sc.boundary_layer,
+            np.inf if sc.tau_limit is None else sc.tau_limit,
+            *k.model_dump().values(),
+        ]
+        self._smc_arrays = (np.array(scalars), sc.Kq, np.stack([sc.Ki, sc.Kd, sc.Ks, sc.integral_limit]))
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
             math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,
         ])  # fmt: skip
+        # what closed_loop.advance reads of the model, W_s and the settings, in its argument order
+        self._period_constants: tuple[Any, ...] = (
+            self._water.profile, *self._model_arrays, *self._ws_arrays, m.q_min, m.q_max, self._q_lo, self._q_hi,
+            self._M_v, self._w_vehicle, self._governor_limits, *self._event_parameters, self._shaping,
+            self._period_limits, kc.singularity_threshold, *self._smc_arrays, self._watchdog_limits,
+        )  # fmt: skip
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, xi0: np.ndarray | None = None) -> Telemetry:
@@ -363,41 +394,52 @@ class Simulation:
             return self._hold()
         if st.holding:
             st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": "", "actuators_off": False})
-        J = kinematics.ee_jacobian(m, self._data, st.xi_d)  # body Jacobian: depends on q only
-        k_v = (
-            redundancy.arm_dexterity(redundancy.arm_sigma_min(J), kc.singularity_threshold)
-            if kc.singularity_threshold
-            else 1.0
-        )
-
-        # kinematic control (3.2) in one compiled call: governor, CLIK, Algorithms 1-2, resolution
-        nv, n, ev = m.nv, m.n_joints, st.events
-        V, pq_cmd, nu_d, grad, w_joint = np.empty(6), np.empty(7), np.empty(6), np.empty(n), np.empty(n)
-        w, zeta_d, zeta_d_dot, xi_d_next = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(m.nq)
-        pq_next = np.empty(7)
-        cases = np.empty(5, dtype=np.int64)
-        V_s, F_s, cells, col_start, col_tris, lo, inv_h, boxes, nodes, order, p_bs, r_i = self._ws_arrays
-        e_scalars, e_vectors = self._event_parameters
-        task_scale = period.kinematic_control(
-            V_in, J, k_v, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, g_be_d, st.poses.g_0e_d, st.poses.g_0e,
-            ev.nu_d, np.array([ev.return_to_wi, ev.return_to_psi_i]), st.weights.grad_prev, st.weights.w_joint,
-            V_s, F_s, cells, col_start, col_tris, lo, inv_h, boxes, nodes, order, p_bs, r_i, m.q_min, m.q_max,
-            self._q_lo, self._q_hi, self._M_v, self._w_vehicle, self._governor_limits, e_scalars, e_vectors,
-            self._shaping, self._period_limits,
-            V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
+        m = self.model
+        # kinematic control, and without thrusters the SMC, plant and watchdog, in one compiled call
+        mode = (
+            closed_loop.KINEMATIC if cfg.kinematic_only
+            else closed_loop.DYNAMIC if m.thrusters is None else closed_loop.CONTROL
         )  # fmt: skip
+        nv, nq, n, ev = m.nv, m.nq, m.n_joints, st.events
+        V, pq_cmd, nu_d, grad, w_joint = np.empty(6), np.empty(7), np.empty(6), np.empty(n), np.empty(n)
+        w, zeta_d, zeta_d_dot, xi_d_next, pq_next = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nq), np.empty(7)
+        tau, zeta_next, zeta_free, z_next, xi_next = (
+            np.empty(nv),
+            np.empty(nv),
+            np.empty(nv),
+            np.empty(nv),
+            np.empty(nq),
+        )
+        saturated, stop = np.empty(nv, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        cases = np.empty(5, dtype=np.int64)
+        g, checks = np.empty((4, 4, 4)), np.empty(closed_loop.N_CHECKS)
+        water, uniform = self._water.advance(st.current)
+        args = (
+            mode, V_in, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, st.poses.all, ev.nu_d,
+            np.array([ev.return_to_wi, ev.return_to_psi_i]), st.weights.grad_prev, st.weights.w_joint, st.z,
+            uniform, *self._period_constants, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
+            xi_d_next, pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, g, checks,
+        )  # fmt: skip
+        task_scale, status, check = closed_loop.advance(*args)
+        if status < 0:
+            raise diverged(status, dt, st.zeta, tau)
         limited, lin, ang, to_wi, to_psi_i = cases.tolist()
         events = vehicle.EventState(bool(to_wi), bool(to_psi_i), lin, ang, nu_d)
         weights = redundancy.WeightState(grad, w_joint)
-
-        # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1)
-        if cfg.kinematic_only:
-            ps = self._kinematic_plant(st, xi_d_next, zeta_d)
-        else:
+        if mode == closed_loop.CONTROL:
             ps = self._control_and_plant(st, zeta_d, zeta_d_dot)
-
-        poses = EEPoses.at(m, ps.xi, xi_d_next)
-        trip = watchdog.check(self._watchdog_limits, pq_next[0:3], poses.g_0e, ps.xi, xi_d_next, ps.zeta)
+            poses = EEPoses.at(m, ps.xi, xi_d_next)
+            trip = watchdog.check(self._watchdog_limits, pq_next[0:3], poses.g_0e, ps.xi, xi_d_next, ps.zeta)
+        else:
+            poses = EEPoses(g)
+            if mode == closed_loop.DYNAMIC and stop.any():
+                zeta_next = self._stopped(xi_next, zeta_free, zeta_next)
+                check = watchdog._first_violation(self._watchdog_limits, pq_next[0:3], g[1], xi_next, xi_d_next,
+                                                  zeta_next, checks)  # fmt: skip
+            ps = PlantStep(
+                tau, saturated, xi_next, zeta_next, stop, z_next, st.thrust, self._no_thrust_saturation, water
+            )
+            trip = watchdog.describe(check, checks, self._watchdog_limits)
         self._state = LoopState(
             t=st.t + dt, xi=ps.xi, zeta=ps.zeta, xi_d=xi_d_next, zeta_d=zeta_d, zeta_d_dot=zeta_d_dot,
             weights=weights, events=events, current=ps.current, pq_cmd=pq_next, poses=poses, tau=ps.tau, z=ps.z,
@@ -505,8 +547,12 @@ class Simulation:
         zeta_free = zeta_next.copy()
         stop = reference.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
         if np.count_nonzero(stop):
-            zeta_next = hard_stop_impulse(total.mass_matrix(m, self._data, xi_next), zeta_free, zeta_next)
+            zeta_next = self._stopped(xi_next, zeta_free, zeta_next)
         return PlantStep(tau, saturated, xi_next, zeta_next, stop, out.z, thrust, thrust_saturated, water)
+
+    def _stopped(self, xi: np.ndarray, zeta_free: np.ndarray, zeta_clamped: np.ndarray) -> np.ndarray:
+        """The velocity after the joints' hard stop: ``zeta_clamped`` and the impulse (:func:`hard_stop_impulse`)."""
+        return hard_stop_impulse(total.mass_matrix(self.model, self._data, xi), zeta_free, zeta_clamped)
 
     def _actuate(
         self, thrusters: ThrusterSet, tau_c: np.ndarray, saturated: np.ndarray, u: np.ndarray
@@ -559,7 +605,7 @@ class Simulation:
             thrust_saturated: the thrusters the allocation clamped (N,); None: none.
         """
         st, m, ws = self._state, self.model, self.workspace
-        g_0e, g_be_d, g_0e_d = st.poses
+        g_0e, g_be_d, g_0e_d = st.poses.g_0e, st.poses.g_be_d, st.poses.g_0e_d
         g_cmd = homogeneous(st.pq_cmd)
         p_be = g_be_d[0:3, 3]
         ev = st.events

@@ -105,6 +105,32 @@ def test_compiled_rigid_body_equals_pinocchio(model, states, data):
         assert rel(b, b_pin) < 1e-11
 
 
+def test_the_loops_rigid_body_matrices_are_pinocchios(model, states):
+    """M_RB and C_RB of the compiled period (``bodies.rigid_terms``) against pinocchio on a separate Data.
+
+    C_RB is not unique (any C with C zeta = the bias); the SMC multiplies it by zeta_s, not
+    zeta, so the one of pinocchio's ``computeCoriolisMatrix`` is required, entry by entry, and
+    its M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93) by finite differences.
+    """
+    data = model.pin_model.createData()
+    M, C = np.empty((model.nv, model.nv)), np.empty((model.nv, model.nv))
+    for xi, zeta, _, _ in states[:20]:
+        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xi, zeta, M, C)
+        q = xi_to_pin(xi, np.empty(model.nq))
+        assert rel(M, pin.crba(model.pin_model, data, q)) < 1e-12
+        assert rel(C, pin.computeCoriolisMatrix(model.pin_model, data, q, zeta)) < 1e-11
+        assert rel(C @ zeta, pin.rnea(model.pin_model, data, q, zeta, np.zeros(model.nv))) < 1e-10
+        h = 1e-6
+        M_p, M_m = np.empty_like(M), np.empty_like(M)
+        xp, xm = xi.copy(), xi.copy()
+        xp[7:] += h * zeta[6:]
+        xm[7:] -= h * zeta[6:]
+        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xp, zeta, M_p, np.empty_like(C))
+        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xm, zeta, M_m, np.empty_like(C))
+        S = (M_p - M_m) / (2 * h) - 2 * C
+        assert np.abs(S + S.T).max() < 1e-6 * max(np.abs(S).max(), 1.0)
+
+
 def test_integrator_derivative_equals_forward_dynamics(model, states, data):
     for xi, zeta, tau, vc in states:
         xd, zd = state_derivative(model, xi, zeta, tau, vc)

@@ -1,9 +1,15 @@
-"""The reference UVMS replays bit for bit what main flew before the n-joint generalisation.
+"""The reference UVMS replays bit for bit what main flew since the period became one compiled call.
 
-replay_b93bd60.json holds, as exact hexadecimal floats, the first 2 s of three shipped runs
-(the last xi, zeta and end-effector position, and tau at the first, middle and last period)
-computed by commit b93bd60, the last with the joint count fixed at 6. Every size now comes from
-the model; for the reference the arithmetic must not have changed by a single bit.
+Each file holds, as exact hexadecimal floats, the first 2 s of three shipped runs (the last xi,
+zeta and end-effector position, and tau at the first, middle and last period):
+- replay_b93bd60.json: computed by commit b93bd60, the last with the joint count fixed at 6.
+  Every size now comes from the model; that arithmetic stayed to the bit until the period moved
+  into one compiled call (``uvms.closed_loop``), whose J_e0, M_RB and C_RB come from the compiled
+  per-body sums instead of pinocchio: the same equations in another order of operations. Those
+  runs now stay within ``ROUNDING`` of it (measured: 4.4e-14 of the largest value, tau of
+  thesis-4.3-total).
+- replay_compiled_period.json: computed by that change; from there on, not a bit may change
+  where the algorithm is unchanged.
 """
 
 from __future__ import annotations
@@ -18,7 +24,10 @@ import pytest
 from uvms.scenario.runner import run_scenario
 from uvms.scenario.spec import load_scenario
 
-RECORDED = json.loads((Path(__file__).parent / "replay_b93bd60.json").read_text())
+HERE = Path(__file__).parent
+RECORDED = json.loads((HERE / "replay_compiled_period.json").read_text())
+BEFORE = json.loads((HERE / "replay_b93bd60.json").read_text())
+ROUNDING = 1e-12  # of the largest |value| of a quantity: rounding, not a changed algorithm
 
 
 @pytest.mark.parametrize("name", sorted(RECORDED))
@@ -33,3 +42,6 @@ def test_the_reference_replays_bit_for_bit(name: str) -> None:
     for key, values in RECORDED[name].items():
         expected = np.array([float.fromhex(v) for v in values])
         assert np.array_equal(np.ravel(now[key]), expected), f"{name}: {key}"
+        before = np.array([float.fromhex(v) for v in BEFORE[name][key]])
+        error = np.abs(np.ravel(now[key]) - before).max() / np.abs(before).max()
+        assert error <= ROUNDING, f"{name}: {key} moved {error:.1e} from b93bd60's"

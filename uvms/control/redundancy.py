@@ -105,6 +105,7 @@ def arm_sigma_min(J: np.ndarray) -> float:
     return np.sqrt(max(np.linalg.eigvalsh(Ja.T @ Ja)[0], 0.0))
 
 
+@njit(cache=True)
 def arm_dexterity(sigma_min: float, sigma_arm: float) -> float:
     """Factor in (0, 1] for the vehicle weights: (sigma_min(J_arm) / sigma_arm)^2, capped at 1.
 

@@ -25,10 +25,9 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numba import njit
 
-from uvms.dynamics import bodies, rigid
+from uvms.dynamics import bodies
 from uvms.dynamics.current import flow_of
 from uvms.geometry import quaternion, so3
-from uvms.geometry.quaternion import xi_to_pin
 
 if TYPE_CHECKING:
     from uvms.control.config import SMCConfig
@@ -185,10 +184,7 @@ def control(
     """
     nv = zeta.size
     z = np.zeros(nv) if z is None else z
-    # the rigid body's terms from pinocchio, the rest in one compiled call (data's buffers)
-    q = xi_to_pin(xi, data.q_pin)
-    M_RB = rigid.mass_matrix(model, data, q)
-    C_RB = rigid.coriolis_matrix(model, data, q, zeta)
+    # every term in one compiled call (data's buffers)
     k = gains.estimate_scale
     scale = np.array([k.M, k.C, k.D, k.N, k.Xi])
     limit = np.inf if gains.tau_limit is None else gains.tau_limit
@@ -198,7 +194,7 @@ def control(
     eta_err = _control(
         gains.lam, gains.c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
         model.chain, model.body_array, model.added_mass_origin, model.env, flow_of(current_estimate),
-        M_RB, C_RB, M_A, C_A, D, N, Xi, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
+        model.rigid_inertia_origin, M_A, C_A, D, N, Xi, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
         gains.integral_limit, dt, out, saturated,
     )  # fmt: skip
     zeta_s, zeta_s_dot, e, _, tau, tau_raw, s, z_next = out
@@ -207,13 +203,17 @@ def control(
 
 @njit(cache=True)
 def _control(
-    lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, dh, body, MA, env, flow, M_RB, C_RB, M_A, C_A, D, N, Xi,
+    lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, dh, body, MA, env, flow, MRB, M_A, C_A, D, N, Xi,
     scale, Kd, Ks, epsilon, limit, bound, dt, out, saturated,
 ):  # fmt: skip
-    """:func:`control` after pinocchio: eq. 3.22, the terms of ``bodies.terms``, eq. 3.28, the integral."""
+    """:func:`control`: eq. 3.22, the terms of ``bodies.rigid_terms`` and ``bodies.terms``, eq. 3.28, the integral."""
     zeta_s, zeta_s_dot, e, z_dot = out[0], out[1], out[2], out[3]
     tau, tau_raw, s, z_next = out[4], out[5], out[6], out[7]
     eta_err = _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot)
+    nv = zeta.shape[0]
+    M_RB = np.empty((nv, nv))
+    C_RB = np.empty((nv, nv))
+    bodies.rigid_terms(dh, MRB, xi, zeta, M_RB, C_RB)
     bodies.terms(dh, body, MA, env, xi, zeta, flow, M_A, C_A, D, N, Xi)
     _law((M_RB, C_RB, M_A, C_A, D, N, Xi), zeta, zeta_s, zeta_s_dot, scale, Kd, Ks, epsilon, limit, tau, tau_raw,
          saturated, s)  # fmt: skip

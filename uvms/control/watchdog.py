@@ -50,7 +50,11 @@ def check(limits: np.ndarray, p_cmd: np.ndarray, g_0e: np.ndarray, xi: np.ndarra
         zeta: measured velocity, (6 + n,).
     """
     values = np.empty(5)
-    k = _first_violation(limits, p_cmd, g_0e, xi, xi_d, zeta, values)
+    return describe(_first_violation(limits, p_cmd, g_0e, xi, xi_d, zeta, values), values, limits)
+
+
+def describe(k: int, values: np.ndarray, limits: np.ndarray) -> str:
+    """The words of check k (-1 = none: '') for the five checked values (5,) and their bounds."""
     return "" if k < 0 else "watchdog: " + CHECKS[k].format(values[k], limits[k])
 
 

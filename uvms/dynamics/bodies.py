@@ -30,6 +30,7 @@ from numba import njit
 
 from uvms.dynamics import added_mass, damping, restoring
 from uvms.geometry.quaternion import rotation
+from uvms.geometry.so3 import hat_block
 from uvms.kinematics import dh as dh_chain
 
 # Columns of a row of the packed ``body`` array (one row per body, vehicle first), SI units.
@@ -291,6 +292,55 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
         _add_JtX(Ji, F, ncol, b_out)
         _add_JtAJ(Ji, Mt, ncol, AJ, M_out)
     return w_max
+
+
+@njit(cache=True)
+def rigid_terms(dh: np.ndarray, MRB: np.ndarray, xi: np.ndarray, zeta: np.ndarray, M_out: np.ndarray,
+                C_out: np.ndarray) -> None:  # fmt: skip
+    """M_RB(q) (eq. 2.87) and C_RB(q, zeta) (eq. 2.88) by the per-body sums, both (6 + n, 6 + n).
+
+    M_RB = sum_i J^T M_RB,i J and C_RB = sum_i J^T (M_RB,i J_dot + B_i J), J = J_i0 (eq. 2.48),
+    with B_i = (V x* M_RB,i + M_RB,i V x + (M_RB,i V)-bar) / 2, V = J zeta, x* = -(V x)^T and
+    (p)-bar the Kirchhoff matrix of a momentum (``added_mass.coriolis_matrix``). This is the one C
+    with M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93) that pinocchio's ``computeCoriolisMatrix``
+    gives (its composite form, written per body in the body frames): the SMC's C^ zeta_s
+    (eq. 3.28) does not depend on which implementation runs. The tests hold both to pinocchio.
+    Compiled so that the loop's period needs no pinocchio call.
+    """
+    n = dh.shape[0]
+    nv = zeta.shape[0]
+    J = np.empty((n + 1, 6, nv))
+    Jd = np.empty((n + 1, 6, nv))
+    dh_chain.jacobians(dh, xi[7:], J)
+    dh_chain.jacobian_derivatives(J, zeta[6:], Jd)
+    M_out[:, :] = 0.0
+    C_out[:, :] = 0.0
+    V = np.empty(6)
+    p = np.empty(6)
+    X = np.empty((6, 6))
+    B = np.empty((6, 6))
+    AJ = np.empty((6, nv))
+    for i in range(n + 1):
+        ncol = 6 + i
+        Ji = J[i]
+        Mi = MRB[i]
+        _matvec_J(Ji, zeta, ncol, V)
+        _matvec6(Mi, V, p)
+        # V x = [[w^, v^], [0, w^]] for V = [v; w]
+        X[:, :] = 0.0
+        hat_block(X, 0, 0, V[3], V[4], V[5])
+        hat_block(X, 0, 3, V[0], V[1], V[2])
+        hat_block(X, 3, 3, V[3], V[4], V[5])
+        added_mass.coriolis_matrix(p, B)
+        for r in range(6):
+            for c in range(6):
+                s = 0.0
+                for k in range(6):
+                    s += Mi[r, k] * X[k, c] - X[k, r] * Mi[k, c]
+                B[r, c] = 0.5 * (B[r, c] + s)
+        _add_JtAB(Ji, Mi, Jd[i], ncol, AJ, C_out)
+        _add_JtAB(Ji, B, Ji, ncol, AJ, C_out)
+        _add_JtAJ(Ji, Mi, ncol, AJ, M_out)
 
 
 @njit(cache=True)

@@ -259,6 +259,17 @@ def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, J: np.nda
 
 
 @njit(cache=True)
+def jacobians(chain: np.ndarray, q: np.ndarray, J: np.ndarray) -> None:
+    """The body Jacobians J_i0 of all bodies at the joints q (n,) into J (n + 1, 6, 6 + n) (:func:`body_jacobians`)."""
+    n = chain.shape[0]
+    R_b = np.empty((n + 1, 3, 3))
+    p_b = np.empty((n + 1, 3))
+    axes = np.empty((n, 6))
+    poses(chain, q, R_b, p_b, axes)
+    body_jacobians(R_b, p_b, axes, J)
+
+
+@njit(cache=True)
 def jacobian_derivatives(J: np.ndarray, qd: np.ndarray, Jd: np.ndarray) -> None:
     """Time derivatives d/dt J_i0 for all bodies along the joint rates q_dot, shape (n + 1, 6, 6 + n).
 

@@ -1,0 +1,113 @@
+"""uvms.SimulationBatch flies each of its UVMS as a Simulation would, to the bit (issue 16).
+
+The batch and N separate Simulations get the same twists, e-stops and frames; every array of
+every loop state must be equal, not close. A batch that took a different path (another
+arithmetic, a row of another UVMS, a hold that did not happen) shows as a differing bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import uvms
+from uvms.control.config import ControlConfig
+from uvms.errors import CommandError
+from uvms.simulation import LoopState, Simulation
+from uvms.simulation_batch import SimulationBatch
+
+N = 4
+
+
+def _same(a: LoopState, b: LoopState, where: str) -> None:
+    for name, value in a.__dict__.items():
+        other = b.__dict__[name]
+        if name == "poses":
+            value, other = value.all, other.all
+        if name in ("weights", "events", "current"):
+            for f, x in value.__dict__.items() if hasattr(value, "__dict__") else value._asdict().items():
+                y = getattr(other, f)
+                assert np.array_equal(x, y), f"{where}: {name}.{f}"
+            continue
+        assert np.array_equal(value, other), f"{where}: {name}: {value} != {other}"
+
+
+def _fly(batch: SimulationBatch, sims: list[Simulation], twists: np.ndarray, frame: str, estop=None) -> None:
+    rng = np.random.default_rng(3)
+    for i, tw in enumerate(twists):
+        if estop is not None:
+            for k, (on, off) in estop.items():
+                if i in (on, off):
+                    batch.estop[k] = sims[k].estop = i == on
+        batch.step(tw, frame)
+        for k, sim in enumerate(sims):
+            sim.step(tw[k], frame)
+        if i % 50 == 49 or i == len(twists) - 1:
+            for k in rng.permutation(N):
+                _same(batch.state(int(k)), sims[k].state(), f"period {i}, UVMS {k}")
+
+
+def _twists(periods: int, seed: int, scale: float = 0.7) -> np.ndarray:
+    """Random stick sequences past the limits, each UVMS its own, with releases (zero rows)."""
+    rng = np.random.default_rng(seed)
+    held = rng.uniform(-scale, scale, (periods // 25 + 1, N, 6)).repeat(25, axis=0)[:periods]
+    released = rng.random((periods // 25 + 1, N, 1)).repeat(25, axis=0)[:periods] < 0.3
+    return np.where(released, 0.0, held)
+
+
+def test_a_batch_flies_each_uvms_as_its_own_simulation_to_the_bit():
+    batch = SimulationBatch(N)
+    sims = [Simulation() for _ in range(N)]
+    # UVMS 1 is e-stopped in the middle of a manoeuvre and released; the others fly on
+    _fly(batch, sims, _twists(300, 0), "tool", estop={1: (120, 200)})
+    assert batch.xi.shape == (N, batch.model.nq) and np.array_equal(batch.t, [s.t for s in sims])
+    assert not any(batch.diverged)
+    spread = np.ptp(batch.ee_pose[:, 0:3, 3], axis=0).max()
+    assert spread > 0.05, spread  # they flew apart: each row is its own UVMS
+
+
+@pytest.mark.parametrize("frame", ["vehicle", "world"])
+def test_a_batch_takes_the_pilots_frames_as_a_simulation(frame):
+    batch = SimulationBatch(N)
+    sims = [Simulation() for _ in range(N)]
+    _fly(batch, sims, _twists(100, 1), frame)
+
+
+def test_a_batch_of_the_kinematic_loop_and_of_a_vehicle_with_thrusters():
+    cfg = ControlConfig.of_model(uvms.load_model()).replace(kinematic_only=True)
+    batch = SimulationBatch(N, config=cfg)
+    sims = [Simulation(config=cfg) for _ in range(N)]
+    _fly(batch, sims, _twists(100, 2), "tool")
+    rov = uvms.load_model("bluerov2-alpha5")
+    batch = SimulationBatch(N, model=rov)
+    sims = [Simulation(rov) for _ in range(N)]
+    _fly(batch, sims, _twists(60, 3, 0.3), "tool")
+
+
+def test_a_batch_refuses_what_a_simulation_refuses_and_steps_nothing():
+    batch = SimulationBatch(2)
+    before = batch.xi.copy()
+    for twist, loc in (([[0.1] * 6] * 3, ("twist",)), ([[0.1] * 6, [0, 0, np.nan, 0, 0, 0]], ("twist", 1))):
+        with pytest.raises(CommandError) as err:
+            batch.step(twist)
+        assert err.value.loc == loc
+    with pytest.raises(CommandError) as err:
+        batch.step(None, "body")
+    assert err.value.loc == ("frame",)
+    with pytest.raises(CommandError):
+        SimulationBatch(0)
+    assert np.array_equal(batch.xi, before) and np.array_equal(batch.t, [0.0, 0.0])
+    with pytest.raises(ValueError):
+        batch.xi[0, 0] = 1.0  # the state is read only
+
+
+def test_a_reset_brings_one_uvms_back_and_leaves_the_others():
+    batch = SimulationBatch(3)
+    for _ in range(50):
+        batch.step([0.2, 0, 0, 0, 0, 0.2])
+    moved = batch.xi.copy()
+    batch.reset(1)
+    assert np.array_equal(batch.xi[1], uvms.load_model().xi0) and batch.t[1] == 0.0
+    assert np.array_equal(batch.xi[[0, 2]], moved[[0, 2]])
+    sim = batch.simulation(0)
+    assert np.array_equal(sim.state().xi, moved[0]) and sim.telemetry.t == batch.t[0]

@@ -1,0 +1,282 @@
+"""N independent closed loops of one model and one setting, stepped by one compiled call a period.
+
+For sweeps, Monte-Carlo runs and learning: ``SimulationBatch(64).step(twists)`` flies 64 UVMS
+one control period each, as 64 :class:`~uvms.simulation.Simulation` s would fly them, to the bit:
+every UVMS that flies runs ``uvms.closed_loop.advance``, the period ``Simulation.step`` runs, in
+one ``advance_many`` call. What a batch does not make faster takes ``Simulation``'s own path for
+that UVMS alone, on one shared ``Simulation``: a hold (the e-stop, a tripped watchdog) and a
+vehicle with thrusters (their allocation and lag).
+
+The state is arrays with a leading axis N (``xi`` (N, 7 + n), ``zeta``, ``ee_pose`` (N, 4, 4),
+...: read-only, a new array every step). A UVMS whose plant blows up is left at its last state
+and not stepped again until :meth:`SimulationBatch.reset`; ``diverged`` says why. Telemetry
+records are not built per step (that is most of a ``Simulation.step``'s Python); take one UVMS's
+with :meth:`SimulationBatch.simulation`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from uvms import closed_loop
+from uvms.control import redundancy, vehicle, watchdog
+from uvms.control.command import FRAMES, tool_twist
+from uvms.control.config import ControlConfig
+from uvms.dynamics.current import WaterState
+from uvms.errors import CommandError, SimulationDiverged
+from uvms.geometry.quaternion import rotation_matrix
+from uvms.integrator import diverged
+from uvms.model import Model
+from uvms.simulation import EEPoses, LoopState, Simulation, _at_rest
+
+
+class SimulationBatch:
+    """N closed-loop UVMS sharing a model, its settings and W_s, with their own states.
+
+    Args:
+        n: how many.
+        model, config, workspace, xi0: as :class:`~uvms.simulation.Simulation` (one for all).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        model: Model | None = None,
+        config: ControlConfig | str | None = None,
+        workspace: Any = None,
+        xi0: np.ndarray | None = None,
+    ) -> None:
+        if not isinstance(n, int | np.integer) or n < 1:
+            raise CommandError(f"expected a positive number of simulations, got {n!r}", loc=("n",))
+        self._sim = Simulation(model, config, workspace, xi0)
+        self.model, self.config = self._sim.model, self._sim.config
+        self.n = int(n)
+        self.estop = np.zeros(self.n, dtype=bool)
+        st = self._sim.state()
+        self._a: dict[str, np.ndarray] = {}
+        self._allocate(st)
+        self._trip = [""] * self.n
+        self._diverged = [""] * self.n
+        self.reset()
+
+    # -- state ---------------------------------------------------------------------------------
+    def _allocate(self, st: LoopState) -> None:
+        """Fresh (N, ...) arrays shaped as the loop state st (the next step's outputs go there)."""
+        N = self.n
+        rows = self._rows(st)
+        self._a = {k: np.empty((N, *np.shape(v)), dtype=np.asarray(v).dtype) for k, v in rows.items()}
+
+    @staticmethod
+    def _rows(st: LoopState) -> dict[str, Any]:
+        """One UVMS's entries of the batch arrays, from its loop state."""
+        ev = st.events
+        return {
+            "t": st.t, "xi": st.xi, "zeta": st.zeta, "xi_d": st.xi_d, "zeta_d": st.zeta_d,
+            "zeta_d_dot": st.zeta_d_dot, "grad": st.weights.grad_prev, "w_joint": st.weights.w_joint,
+            "event_flags": np.array([ev.return_to_wi, ev.return_to_psi_i]),
+            "event_cases": np.array([ev.linear_case, ev.angular_case]), "nu_d": ev.nu_d,
+            "water_period": st.current.period, "water_values": st.current.values, "pq_cmd": st.pq_cmd,
+            "poses": st.poses.all, "tau": st.tau, "z": st.z, "thrust": st.thrust, "limit_flags": st.limit_flags,
+            "holding": st.holding, "actuators_off": st.actuators_off,
+        }  # fmt: skip
+
+    def state(self, k: int) -> LoopState:
+        """UVMS k's loop state (copies; ``Simulation.restore`` takes it)."""
+        a = self._a
+        return LoopState(
+            t=float(a["t"][k]), xi=a["xi"][k].copy(), zeta=a["zeta"][k].copy(), xi_d=a["xi_d"][k].copy(),
+            zeta_d=a["zeta_d"][k].copy(), zeta_d_dot=a["zeta_d_dot"][k].copy(),
+            weights=redundancy.WeightState(a["grad"][k].copy(), a["w_joint"][k].copy()),
+            events=vehicle.EventState(
+                bool(a["event_flags"][k, 0]), bool(a["event_flags"][k, 1]), int(a["event_cases"][k, 0]),
+                int(a["event_cases"][k, 1]), a["nu_d"][k].copy(),
+            ),
+            current=WaterState(int(a["water_period"][k]), a["water_values"][k].copy()),
+            pq_cmd=a["pq_cmd"][k].copy(), poses=EEPoses(a["poses"][k].copy()), tau=a["tau"][k].copy(),
+            z=a["z"][k].copy(), thrust=a["thrust"][k].copy(), trip=self._trip[k],
+            limit_flags=int(a["limit_flags"][k]), holding=bool(a["holding"][k]),
+            actuators_off=bool(a["actuators_off"][k]),
+        )  # fmt: skip
+
+    def _store(self, k: int, st: LoopState) -> None:
+        for key, value in self._rows(st).items():
+            self._a[key][k] = value
+        self._trip[k] = st.trip
+
+    def reset(self, k: int | None = None, xi0: np.ndarray | None = None) -> None:
+        """UVMS k (None: all) back to rest at xi0 (default: the initial configuration); clears its blow-up."""
+        self._sim.reset(xi0)
+        st = self._sim.state()
+        for i in range(self.n) if k is None else (k,):
+            self._store(i, st)
+            self._diverged[i] = ""
+
+    def simulation(self, k: int) -> Simulation:
+        """A :class:`Simulation` at UVMS k's state (the batch's shared one: the next step moves it)."""
+        self._sim.restore(self.state(k))
+        self._sim.estop = bool(self.estop[k])
+        return self._sim
+
+    # -- the loop ------------------------------------------------------------------------------
+    def step(self, ee_twist: Any = None, frame: str = "tool") -> None:
+        """Advance every UVMS one control period with its pilot twist: (N, 6), or (6,) for all, in ``frame``.
+
+        As ``Simulation.step`` for each UVMS (its e-stop is ``estop[k]``).
+
+        Raises:
+            CommandError: not (N, 6) or (6,) finite numbers, or an unknown frame (nothing is stepped).
+        """
+        N, m, sim = self.n, self.model, self._sim
+        if frame not in FRAMES:
+            raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
+        try:
+            raw = np.broadcast_to(np.asarray(np.zeros(6) if ee_twist is None else ee_twist, dtype=float), (N, 6))
+        except (TypeError, ValueError):
+            raise CommandError(f"expected (N = {N}, 6) or (6,) numbers, got {ee_twist!r}", loc=("twist",)) from None
+        bad = ~np.isfinite(raw).all(axis=1)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise CommandError(f"expected finite numbers, got {raw[first].tolist()}", loc=("twist", first))
+        old = self._a
+        kc = self.config.kinematic
+        limits = (kc.max_ee_speed, kc.max_ee_rate)
+        if frame == "tool":
+            # tool_twist's arithmetic, for all at once: each part's norm, then the clip
+            V_in = raw.copy()
+            for part, lim in ((slice(0, 3), limits[0]), (slice(3, 6), limits[1])):
+                x = V_in[:, part]
+                norm = np.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
+                over = norm > lim
+                x[over] *= (lim / norm[over])[:, None]
+        else:
+            V_in = np.empty((N, 6))
+            for k in range(N):
+                R_0b_d = rotation_matrix(old["xi_d"][k, 3:7])
+                V_in[k] = tool_twist(raw[k], frame, R_0b_d, old["poses"][k, 2, 0:3, 0:3], limits)[0]
+        moving = V_in.any(axis=1)
+        tripped = np.array([bool(t) for t in self._trip])
+        rare = self.estop | (tripped & ~moving) | np.array([d != "" for d in self._diverged])
+        if m.thrusters is not None:
+            rare[:] = True
+        for k in np.flatnonzero(tripped & moving & ~rare).tolist():
+            rare[k] = not _at_rest(old["zeta"][k])
+        active = ~rare
+        new = {key: np.empty_like(v) for key, v in old.items()}
+        # the water of each UVMS: a function of its period index alone (one setting, one seed)
+        uniform = np.empty((N, 2, 3))
+        water = sim._water
+        done: dict[int, tuple[WaterState, np.ndarray]] = {}
+        for k in np.flatnonzero(active).tolist():
+            p = int(old["water_period"][k])
+            if p not in done:
+                done[p] = water.advance(WaterState(p, old["water_values"][k]))
+            after, uniform[k] = done[p]
+            new["water_period"][k] = after.period
+            new["water_values"][k] = after.values
+        cases = np.empty((N, 5), dtype=np.int64)
+        checks = np.empty((N, closed_loop.N_CHECKS))
+        task_scale, status, check = np.empty(N), np.zeros(N, dtype=np.int64), np.full(N, -1, dtype=np.int64)
+        V, pq_cmd, w = np.empty((N, 6)), np.empty((N, 7)), np.empty((N, m.nv))
+        saturated, stop = np.empty((N, m.nv), dtype=bool), np.empty((N, m.n_joints), dtype=bool)
+        zeta_free = np.empty((N, m.nv))
+        mode = closed_loop.KINEMATIC if self.config.kinematic_only else closed_loop.DYNAMIC
+        args = (
+            mode, active, V_in, old["xi"], old["zeta"], old["xi_d"], old["zeta_d"], old["pq_cmd"], old["poses"],
+            old["nu_d"], old["event_flags"], old["grad"], old["w_joint"], old["z"], uniform, *sim._period_constants,
+            V, pq_cmd, new["nu_d"], cases, new["grad"], new["w_joint"], w, new["zeta_d"], new["zeta_d_dot"],
+            new["xi_d"], new["pq_cmd"], new["tau"], saturated, new["xi"], new["zeta"], zeta_free, stop, new["z"],
+            new["poses"], checks, task_scale, status, check,
+        )  # fmt: skip
+        closed_loop.advance_many(*args)
+        for k in np.flatnonzero(active & (status < 0)).tolist():
+            self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
+            active[k] = False
+        if mode == closed_loop.DYNAMIC:
+            for k in np.flatnonzero(
+                active & stop.any(axis=1)
+            ).tolist():  # a joint on its stop: Simulation.step's impulse
+                new["zeta"][k] = sim._stopped(new["xi"][k], zeta_free[k], new["zeta"][k])
+                check[k] = watchdog._first_violation(
+                    sim._watchdog_limits, new["pq_cmd"][k, 0:3], new["poses"][k, 1], new["xi"][k], new["xi_d"][k],
+                    new["zeta"][k], checks[k],
+                )  # fmt: skip
+        new["t"][active] = old["t"][active] + self.config.dt
+        new["limit_flags"][active] = cases[active, 0]
+        new["event_cases"][active] = cases[active, 1:3]
+        new["event_flags"][active] = cases[active, 3:5] != 0
+        new["thrust"][active] = old["thrust"][active]
+        new["holding"][active] = False
+        new["actuators_off"][active] = False
+        for k in np.flatnonzero(active).tolist():
+            self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
+        # the others keep their state, or take Simulation's path one by one
+        for key, v in new.items():
+            v[~active] = old[key][~active]
+        self._a = new
+        for k in np.flatnonzero(rare & ~np.array([d != "" for d in self._diverged])).tolist():
+            sim.restore(self.state(k))
+            sim.estop = bool(self.estop[k])
+            try:
+                sim.step(raw[k], frame)
+            except SimulationDiverged as exc:
+                self._diverged[k] = str(exc)
+                continue
+            self._store(k, sim.state())
+
+    # -- reads ---------------------------------------------------------------------------------
+    def _read(self, key: str) -> np.ndarray:
+        view = self._a[key].view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def t(self) -> np.ndarray:
+        """Each UVMS's simulation time (N,) [s]."""
+        return self._read("t")
+
+    @property
+    def xi(self) -> np.ndarray:
+        """Configurations (N, 7 + n): [x, y, z, Q_0b (scalar first), q]."""
+        return self._read("xi")
+
+    @property
+    def zeta(self) -> np.ndarray:
+        """Velocities (N, 6 + n): [v, w] of F_b in F_b, q_dot."""
+        return self._read("zeta")
+
+    @property
+    def xi_d(self) -> np.ndarray:
+        """Reference configurations (N, 7 + n)."""
+        return self._read("xi_d")
+
+    @property
+    def zeta_d(self) -> np.ndarray:
+        """Reference velocities (N, 6 + n)."""
+        return self._read("zeta_d")
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Generalised forces of the last period (N, 6 + n) [N, N m]."""
+        return self._read("tau")
+
+    @property
+    def ee_pose(self) -> np.ndarray:
+        """Measured end-effector poses g_0e (N, 4, 4)."""
+        return self._read("poses")[:, 1]
+
+    @property
+    def ee_pose_desired(self) -> np.ndarray:
+        """The pilot's commanded poses [p, Q] in F_0 (N, 7)."""
+        return self._read("pq_cmd")
+
+    @property
+    def trip(self) -> list[str]:
+        """What holds each UVMS ('' = nothing; as ``LoopState.trip``)."""
+        return list(self._trip)
+
+    @property
+    def diverged(self) -> list[str]:
+        """Why a UVMS's plant blew up ('' = it did not); such a UVMS waits for :meth:`reset`."""
+        return list(self._diverged)
