@@ -111,3 +111,17 @@ def test_a_reset_brings_one_uvms_back_and_leaves_the_others():
     assert np.array_equal(batch.xi[[0, 2]], moved[[0, 2]])
     sim = batch.simulation(0)
     assert np.array_equal(sim.state().xi, moved[0]) and sim.telemetry.t == batch.t[0]
+
+
+def test_a_batch_gives_the_same_bits_on_one_thread_or_all():
+    import numba
+
+    batches = [SimulationBatch(N, threads=1), SimulationBatch(N, threads=numba.config.NUMBA_NUM_THREADS)]
+    for tw in _twists(60, 4):
+        for b in batches:
+            b.step(tw)
+    for k in range(N):
+        _same(batches[0].state(k), batches[1].state(k), f"UVMS {k}")
+    with pytest.raises(CommandError) as err:
+        SimulationBatch(2, threads=0)
+    assert err.value.loc == ("threads",)

@@ -167,6 +167,8 @@ BATCH_GOAL = 5.0
 
 def batch_lines(model: Model) -> list[str]:
     """SimulationBatch(64).step against 64 Simulation.step calls, flying the same twists at 8 ms and 2 ms."""
+    import numba
+
     from uvms.control.config import ControlConfig
     from uvms.simulation_batch import SimulationBatch
 
@@ -174,15 +176,18 @@ def batch_lines(model: Model) -> list[str]:
     for dt in PERIOD_GOALS:
         sim, twist = _flying(model, dt)
         single = per_call_us(partial(sim.step, twist), min_time=1.0)
-        batch = SimulationBatch(BATCH_SIZE, model, ControlConfig.of_model(model).replace(dt=dt))
         twists = np.tile(twist, (BATCH_SIZE, 1))
-        for _ in range(round(1.0 / dt)):
-            batch.step(twists)
-        per_uvms = per_call_us(partial(batch.step, twists), min_time=1.0) / BATCH_SIZE
-        lines.append(
-            f"SimulationBatch({BATCH_SIZE}).step, dt = {dt * 1e3:.0f} ms:          {per_uvms:8.1f} us per UVMS-period  "
-            f"(Simulation.step {single:.1f} us: {single / per_uvms:.1f}x the throughput, goal >= {BATCH_GOAL:.0f}x)"
-        )
+        for threads in sorted({1, numba.get_num_threads()}):
+            cfg = ControlConfig.of_model(model).replace(dt=dt)
+            batch = SimulationBatch(BATCH_SIZE, model, cfg, threads=threads)
+            for _ in range(round(1.0 / dt)):
+                batch.step(twists)
+            per_uvms = per_call_us(partial(batch.step, twists), min_time=1.0) / BATCH_SIZE
+            lines.append(
+                f"SimulationBatch({BATCH_SIZE}, threads={threads}).step, dt = {dt * 1e3:.0f} ms: {per_uvms:8.1f} us "
+                f"per UVMS-period  (Simulation.step {single:.1f} us: {single / per_uvms:.1f}x the throughput, "
+                f"goal >= {BATCH_GOAL:.0f}x)"
+            )
     return lines
 
 

@@ -15,7 +15,7 @@ flies N times: from the pilot's twist, already validated, in the tool frame and 
 5. the end effector's poses at the new xi and xi_d, and the watchdog's checks
    (``uvms.control.watchdog``).
 Each of those stays the one definition of its step: compiled as one call, the period pays one
-dispatch and no pinocchio call (M_RB and C_RB come from ``uvms.dynamics.bodies.rigid_terms``).
+dispatch and no pinocchio call (the SMC's M_RB and C_RB are ``uvms.dynamics.bodies.products``').
 ``mode`` picks the plant: :data:`DYNAMIC` (3-5 as above), :data:`KINEMATIC` (thesis 4.1: the plant
 follows the reference exactly) or :data:`CONTROL` (1-2 only: a vehicle with thrusters, whose
 allocation and lag ``Simulation`` runs).
@@ -30,7 +30,7 @@ Sizes: n joints, nv = 6 + n, nq = 7 + n.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from uvms.control import period, redundancy, reference, smc, watchdog
 from uvms.dynamics import current as water
@@ -172,8 +172,7 @@ def advance(
         out = np.empty((8, nv))
         smc._control(
             smc_scalars[LAM], smc_scalars[ATTITUDE], Kq, smc_vectors[KI], z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
-            chain, body, MA, env, est, MRB, np.empty((nv, nv)), np.empty((nv, nv)), np.empty((nv, nv)),
-            np.empty(nv), np.empty(nv), smc_scalars[SCALE], smc_vectors[KD], smc_vectors[KS], smc_scalars[EPSILON],
+            chain, body, MA, env, est, MRB, smc_scalars[SCALE], smc_vectors[KD], smc_vectors[KS], smc_scalars[EPSILON],
             smc_scalars[TAU_LIMIT], smc_vectors[INTEGRAL_LIMIT], limits[period.DT], out, saturated,
         )  # fmt: skip
         tau[:] = out[4]
@@ -193,7 +192,7 @@ def advance(
     return task_scale, status, check
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def advance_many(
     mode, active, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev, event_flags, grad_prev,
     w_joint_prev, z, uniform, profile, chain, body, MA, env, MRB, stiffness,
@@ -207,9 +206,11 @@ def advance_many(
 
     ``uniform`` is (N, 2, 3): each UVMS's water. The model, W_s and settings are shared. Writes
     row k of every output, and task_scale[k], status[k], check[k] (N,) for what :func:`advance`
-    returns; rows of inactive UVMS are left as they are.
+    returns; rows of inactive UVMS are left as they are. The UVMS are independent, so they run on
+    numba's threads (``numba.set_num_threads`` in the calling thread chooses how many); each
+    writes only its rows, and its arithmetic is the same whichever thread runs it.
     """
-    for k in range(active.shape[0]):
+    for k in prange(active.shape[0]):
         if not active[k]:
             continue
         task_scale[k], status[k], check[k] = advance(

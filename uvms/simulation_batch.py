@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 
 from uvms import closed_loop
@@ -37,7 +38,12 @@ class SimulationBatch:
 
     Args:
         n: how many.
-        model, config, workspace, xi0: as :class:`~uvms.simulation.Simulation` (one for all).
+        model: as :class:`~uvms.simulation.Simulation` (one for all).
+        config: as ``Simulation``.
+        workspace: as ``Simulation``.
+        xi0: as ``Simulation``.
+        threads: how many of numba's threads a step may use (None: all, ``numba.get_num_threads``;
+            1: the calling thread alone). Any number gives the same bits.
     """
 
     def __init__(
@@ -47,9 +53,15 @@ class SimulationBatch:
         config: ControlConfig | str | None = None,
         workspace: Any = None,
         xi0: np.ndarray | None = None,
+        threads: int | None = None,
     ) -> None:
         if not isinstance(n, int | np.integer) or n < 1:
             raise CommandError(f"expected a positive number of simulations, got {n!r}", loc=("n",))
+        # numba's thread count, set at its import from the CPUs (a dynamic attribute of its config)
+        available = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+        if threads is not None and not (isinstance(threads, int | np.integer) and 1 <= threads <= available):
+            raise CommandError(f"expected 1 to {available} threads (numba's), got {threads!r}", loc=("threads",))
+        self.threads = threads
         self._sim = Simulation(model, config, workspace, xi0)
         self.model, self.config = self._sim.model, self._sim.config
         self.n = int(n)
@@ -189,6 +201,8 @@ class SimulationBatch:
             new["xi_d"], new["pq_cmd"], new["tau"], saturated, new["xi"], new["zeta"], zeta_free, stop, new["z"],
             new["poses"], checks, task_scale, status, check,
         )  # fmt: skip
+        if self.threads is not None:
+            numba.set_num_threads(self.threads)  # for this thread's parallel calls only
         closed_loop.advance_many(*args)
         for k in np.flatnonzero(active & (status < 0)).tolist():
             self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))

@@ -105,30 +105,34 @@ def test_compiled_rigid_body_equals_pinocchio(model, states, data):
         assert rel(b, b_pin) < 1e-11
 
 
-def test_the_loops_rigid_body_matrices_are_pinocchios(model, states):
-    """M_RB and C_RB of the compiled period (``bodies.rigid_terms``) against pinocchio on a separate Data.
+@pytest.mark.parametrize("changing", [False, True])
+def test_the_smcs_products_are_pinocchios_matrices_and_the_terms(model, states, changing):
+    """``bodies.products`` (the loop's SMC) against pinocchio on a separate Data and ``bodies.terms``.
 
     C_RB is not unique (any C with C zeta = the bias); the SMC multiplies it by zeta_s, not
-    zeta, so the one of pinocchio's ``computeCoriolisMatrix`` is required, entry by entry, and
-    its M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93) by finite differences.
+    zeta, so it must be pinocchio's ``computeCoriolisMatrix`` (M_RB_dot - 2 C_RB skew, eq. 2.93)
+    times any vector, not only times zeta; with water that accelerates, Xi has its rate terms.
     """
     data = model.pin_model.createData()
-    M, C = np.empty((model.nv, model.nv)), np.empty((model.nv, model.nv))
-    for xi, zeta, _, _ in states[:20]:
-        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xi, zeta, M, C)
+    rng = np.random.default_rng(7)
+    nv = model.nv
+    out = np.empty((5, nv))
+    M_A, C_A, D, N, Xi = np.empty((nv, nv)), np.empty((nv, nv)), np.empty((nv, nv)), np.empty(nv), np.empty(nv)
+    for xi, zeta, _, vc in states[:20]:
+        flow = np.zeros((3, 3))
+        flow[0] = vc
+        if changing:
+            flow[1:] = rng.normal(size=(2, 3))
+        u, a = rng.normal(size=nv), rng.normal(size=nv)
+        arrays = (model.chain, model.body_array, model.added_mass_origin, model.env)
+        bodies.products(*arrays, model.rigid_inertia_origin, xi, zeta, flow, u, a, out)
+        bodies.terms(*arrays, xi, zeta, flow, M_A, C_A, D, N, Xi)
         q = xi_to_pin(xi, np.empty(model.nq))
-        assert rel(M, pin.crba(model.pin_model, data, q)) < 1e-12
-        assert rel(C, pin.computeCoriolisMatrix(model.pin_model, data, q, zeta)) < 1e-11
-        assert rel(C @ zeta, pin.rnea(model.pin_model, data, q, zeta, np.zeros(model.nv))) < 1e-10
-        h = 1e-6
-        M_p, M_m = np.empty_like(M), np.empty_like(M)
-        xp, xm = xi.copy(), xi.copy()
-        xp[7:] += h * zeta[6:]
-        xm[7:] -= h * zeta[6:]
-        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xp, zeta, M_p, np.empty_like(C))
-        bodies.rigid_terms(model.chain, model.rigid_inertia_origin, xm, zeta, M_m, np.empty_like(C))
-        S = (M_p - M_m) / (2 * h) - 2 * C
-        assert np.abs(S + S.T).max() < 1e-6 * max(np.abs(S).max(), 1.0)
+        M_RB = pin.crba(model.pin_model, data, q)
+        C_RB = pin.computeCoriolisMatrix(model.pin_model, data, q, zeta)
+        for row, expected in enumerate([(M_RB + M_A) @ a, (C_RB + C_A) @ u, D @ u, N, Xi]):
+            assert rel(out[row], expected) < 1e-11, row
+        assert rel(out[1], (C_RB + C_A) @ zeta) > 1e-3  # u is not zeta: the C of the product is checked
 
 
 def test_integrator_derivative_equals_forward_dynamics(model, states, data):

@@ -4,10 +4,10 @@ Each file holds, as exact hexadecimal floats, the first 2 s of three shipped run
 zeta and end-effector position, and tau at the first, middle and last period):
 - replay_b93bd60.json: computed by commit b93bd60, the last with the joint count fixed at 6.
   Every size now comes from the model; that arithmetic stayed to the bit until the period moved
-  into one compiled call (``uvms.closed_loop``), whose J_e0, M_RB and C_RB come from the compiled
-  per-body sums instead of pinocchio: the same equations in another order of operations. Those
-  runs now stay within ``ROUNDING`` of it (measured: 4.4e-14 of the largest value, tau of
-  thesis-4.3-total).
+  into one compiled call (``uvms.closed_loop``), whose J_e0 and SMC terms come from the compiled
+  per-body sums and products instead of pinocchio and matrices: the same equations in another
+  order of operations. Those runs now stay within ``ROUNDING`` of it (measured: 4.4e-14 of the
+  largest value, tau of thesis-4.3-total).
 - replay_compiled_period.json: computed by that change; from there on, not a bit may change
   where the algorithm is unchanged.
 """

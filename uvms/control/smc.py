@@ -139,17 +139,17 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
 
 
 @njit(cache=True)
-def _law(parts, zeta, zeta_s, zeta_s_dot, scale, Kd, Ks, epsilon, tau_limit, tau, tau_raw, saturated, s):
-    """Eq. 3.28 with sat(s / epsilon) and the per-axis limit; scale = factors of M, C, D, N, Xi."""
-    M_RB, C_RB, M_A, C_A, D, N, Xi = parts
+def _law(terms, zeta, zeta_s, scale, Kd, Ks, epsilon, tau_limit, tau, tau_raw, saturated, s):
+    """Eq. 3.28 with sat(s / epsilon) and the per-axis limit; scale = factors of M, C, D, N, Xi.
+
+    ``terms``: M zeta_s_dot, C zeta_s, D zeta_s, N, Xi (``bodies.products``), (5, nv).
+    """
     nv = zeta.shape[0]
     for r in range(nv):
         s[r] = zeta[r] - zeta_s[r]
     for r in range(nv):
-        acc = scale[3] * N[r] + scale[4] * Xi[r]
-        for c in range(nv):
-            acc += scale[0] * (M_RB[r, c] + M_A[r, c]) * zeta_s_dot[c]
-            acc += (scale[1] * (C_RB[r, c] + C_A[r, c]) + scale[2] * D[r, c]) * zeta_s[c]
+        acc = scale[3] * terms[3, r] + scale[4] * terms[4, r]
+        acc += scale[0] * terms[0, r] + scale[1] * terms[1, r] + scale[2] * terms[2, r]
         x = s[r] / epsilon
         x = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
         acc -= Kd[r] * s[r] + Ks[r] * x
@@ -184,17 +184,16 @@ def control(
     """
     nv = zeta.size
     z = np.zeros(nv) if z is None else z
-    # every term in one compiled call (data's buffers)
+    # every term in one compiled call (``data`` is not needed: the library's (model, data) signature)
     k = gains.estimate_scale
     scale = np.array([k.M, k.C, k.D, k.N, k.Xi])
     limit = np.inf if gains.tau_limit is None else gains.tau_limit
     out = np.empty((8, nv))  # zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next
     saturated = np.empty(nv, dtype=np.bool_)
-    M_A, C_A, D, N, Xi = data.terms
     eta_err = _control(
         gains.lam, gains.c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
         model.chain, model.body_array, model.added_mass_origin, model.env, flow_of(current_estimate),
-        model.rigid_inertia_origin, M_A, C_A, D, N, Xi, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
+        model.rigid_inertia_origin, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
         gains.integral_limit, dt, out, saturated,
     )  # fmt: skip
     zeta_s, zeta_s_dot, e, _, tau, tau_raw, s, z_next = out
@@ -203,20 +202,16 @@ def control(
 
 @njit(cache=True)
 def _control(
-    lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, dh, body, MA, env, flow, MRB, M_A, C_A, D, N, Xi,
-    scale, Kd, Ks, epsilon, limit, bound, dt, out, saturated,
+    lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, dh, body, MA, env, flow, MRB, scale, Kd, Ks, epsilon,
+    limit, bound, dt, out, saturated,
 ):  # fmt: skip
-    """:func:`control`: eq. 3.22, the terms of ``bodies.rigid_terms`` and ``bodies.terms``, eq. 3.28, the integral."""
+    """:func:`control`: eq. 3.22, the terms' products of ``bodies.products``, eq. 3.28, the integral."""
     zeta_s, zeta_s_dot, e, z_dot = out[0], out[1], out[2], out[3]
     tau, tau_raw, s, z_next = out[4], out[5], out[6], out[7]
     eta_err = _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot)
-    nv = zeta.shape[0]
-    M_RB = np.empty((nv, nv))
-    C_RB = np.empty((nv, nv))
-    bodies.rigid_terms(dh, MRB, xi, zeta, M_RB, C_RB)
-    bodies.terms(dh, body, MA, env, xi, zeta, flow, M_A, C_A, D, N, Xi)
-    _law((M_RB, C_RB, M_A, C_A, D, N, Xi), zeta, zeta_s, zeta_s_dot, scale, Kd, Ks, epsilon, limit, tau, tau_raw,
-         saturated, s)  # fmt: skip
+    terms = np.empty((5, zeta.shape[0]))
+    bodies.products(dh, body, MA, env, MRB, xi, zeta, flow, zeta_s, zeta_s_dot, terms)
+    _law(terms, zeta, zeta_s, scale, Kd, Ks, epsilon, limit, tau, tau_raw, saturated, s)
     z_next[:] = z
     _integrate_error(z_next, z_dot, tau_raw, limit, Ki, bound, dt)
     return eta_err

@@ -295,52 +295,125 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
 
 
 @njit(cache=True)
-def rigid_terms(dh: np.ndarray, MRB: np.ndarray, xi: np.ndarray, zeta: np.ndarray, M_out: np.ndarray,
-                C_out: np.ndarray) -> None:  # fmt: skip
-    """M_RB(q) (eq. 2.87) and C_RB(q, zeta) (eq. 2.88) by the per-body sums, both (6 + n, 6 + n).
+def _damp(x: np.ndarray, r_cg: np.ndarray, dd: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
+    """One body's damping at CG (eq. 2.122) times a twist x at its origin: Ad^-T diag(dd) Ad^-1 x into out."""
+    damping.cg_twist(x, r_cg, scratch)
+    for k in range(6):
+        scratch[k] *= dd[k]
+    out[:] = 0.0
+    damping.wrench_at_origin(scratch, r_cg, out)
 
-    M_RB = sum_i J^T M_RB,i J and C_RB = sum_i J^T (M_RB,i J_dot + B_i J), J = J_i0 (eq. 2.48),
-    with B_i = (V x* M_RB,i + M_RB,i V x + (M_RB,i V)-bar) / 2, V = J zeta, x* = -(V x)^T and
-    (p)-bar the Kirchhoff matrix of a momentum (``added_mass.coriolis_matrix``). This is the one C
+
+@njit(cache=True)
+def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
+    """The terms of eq. 2.126 as the SMC's law 3.28 uses them: products with vectors, never a matrix.
+
+    Writes the rows of ``out`` (5, 6 + n): M a, C(zeta) u, D(zeta) u, N and Xi at (xi, zeta) in
+    the flow, with M = M_RB + M_A and C = C_RB + C_A. The added mass, damping, restoring and
+    current parts are those of :func:`terms`; the rigid body's are M_RB = sum_i J^T M_RB,i J
+    (eq. 2.87) and C_RB = sum_i J^T (M_RB,i J_dot + B_i J) (eq. 2.88), J = J_i0 (eq. 2.48), with
+    B_i = (V x* M_RB,i + M_RB,i V x + (M_RB,i V)-bar) / 2, V = J zeta, x* = -(V x)^T and (p)-bar
+    the Kirchhoff matrix of a momentum (``added_mass.coriolis_matrix``). C_RB is not unique (any
+    C with C zeta = the bias); the law multiplies it by zeta_s, not zeta, and this is the one
     with M_RB_dot - 2 C_RB skew-symmetric (eq. 2.93) that pinocchio's ``computeCoriolisMatrix``
-    gives (its composite form, written per body in the body frames): the SMC's C^ zeta_s
-    (eq. 3.28) does not depend on which implementation runs. The tests hold both to pinocchio.
-    Compiled so that the loop's period needs no pinocchio call.
+    gives (its composite form, written per body in the body frames). The tests hold every row
+    to pinocchio's matrices and :func:`terms` times the vectors.
+    Per body i (ncol = 6 + i columns) each product is J^T (A (J x)): about 12 ncol + 36
+    multiplications, where forming J^T A J takes 6 ncol (6 + ncol): the SMC's terms cost 18 us
+    instead of the 57 us of the matrices and pinocchio's M_RB and C_RB (measured on two cores).
+
+    Args:
+        dh: the chain rows (module docstring, as every argument here).
+        body: the packed bodies.
+        MA: added mass at the body origins.
+        env: [g, rho].
+        MRB: rigid-body inertia at the body origins.
+        xi: configuration (nq,).
+        zeta: velocity (nv,) at which C, D and Xi are taken.
+        flow: the current's flow (3, 3) (``uvms.dynamics.current.flow``).
+        u: the vector C and D multiply (nv,) (zeta_s in eq. 3.28).
+        a: the vector M multiplies (nv,) (zeta_s_dot).
+        out: output (5, nv).
     """
-    n = dh.shape[0]
+    buf = buffers(dh.shape[0] + 1, zeta.shape[0])
+    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
+    changing = _changing(flow)
     nv = zeta.shape[0]
-    J = np.empty((n + 1, 6, nv))
-    Jd = np.empty((n + 1, 6, nv))
-    dh_chain.jacobians(dh, xi[7:], J)
-    dh_chain.jacobian_derivatives(J, zeta[6:], Jd)
-    M_out[:, :] = 0.0
-    C_out[:, :] = 0.0
-    V = np.empty(6)
-    p = np.empty(6)
-    X = np.empty((6, 6))
-    B = np.empty((6, 6))
-    AJ = np.empty((6, nv))
-    for i in range(n + 1):
+    out[:, :] = 0.0
+    c = np.empty(nv)  # the current's part of zeta: H_m v_c = zeta - zeta_r
+    for k in range(nv):
+        c[k] = zeta[k] - zeta_r[k]
+    vec = np.empty((16, 6))
+    V, Vr, p, pr, Ju, Ja, Jc, Jac = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    Jdu, Jdc, y, Vc, dd, W, tmp = vec[8], vec[9], vec[10], vec[11], vec[12], vec[13], vec[14]
+    up = vec[15, 0:3]
+    X, B, Ci = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    for i in range(J.shape[0]):
         ncol = 6 + i
-        Ji = J[i]
-        Mi = MRB[i]
+        Ji, Jdi, Mi, Ri, row = J[i], Jd[i], MA[i], MRB[i], body[i]
+        r_cg = row[R_CG]
         _matvec_J(Ji, zeta, ncol, V)
-        _matvec6(Mi, V, p)
-        # V x = [[w^, v^], [0, w^]] for V = [v; w]
+        _matvec_J(Ji, zeta_r, ncol, Vr)
+        _matvec_J(Ji, u, ncol, Ju)
+        _matvec_J(Ji, a, ncol, Ja)
+        _matvec_J(Ji, c, ncol, Jc)
+        _matvec_J(Ji, a_c, ncol, Jac)
+        _matvec_J(Jdi, u, ncol, Jdu)
+        _matvec_J(Jdi, c, ncol, Jdc)
+        # M a: (M_RB,i + M_A,i) J a (eqs. 2.87, 2.100)
+        for r in range(6):
+            s = 0.0
+            for k in range(6):
+                s += (Ri[r, k] + Mi[r, k]) * Ja[k]
+            y[r] = s
+        _add_JtX(Ji, y, ncol, out[0])
+        # C u: M_RB,i J_dot u + B_i(V) J u (eq. 2.88, B_i as above) and M_A,i J_dot u + C_A,i(V_r) J u (terms)
+        _matvec6(Ri, V, p)
+        _matvec6(Mi, Vr, pr)
         X[:, :] = 0.0
         hat_block(X, 0, 0, V[3], V[4], V[5])
         hat_block(X, 0, 3, V[0], V[1], V[2])
         hat_block(X, 3, 3, V[3], V[4], V[5])
         added_mass.coriolis_matrix(p, B)
+        added_mass.coriolis_matrix(pr, Ci)
         for r in range(6):
-            for c in range(6):
+            for col in range(6):
                 s = 0.0
                 for k in range(6):
-                    s += Mi[r, k] * X[k, c] - X[k, r] * Mi[k, c]
-                B[r, c] = 0.5 * (B[r, c] + s)
-        _add_JtAB(Ji, Mi, Jd[i], ncol, AJ, C_out)
-        _add_JtAB(Ji, B, Ji, ncol, AJ, C_out)
-        _add_JtAJ(Ji, Mi, ncol, AJ, M_out)
+                    s += Ri[r, k] * X[k, col] - X[k, r] * Ri[k, col]
+                B[r, col] = 0.5 * (B[r, col] + s)
+        for r in range(6):
+            s = 0.0
+            for k in range(6):
+                s += (Ri[r, k] + Mi[r, k]) * Jdu[k] + (B[r, k] + Ci[r, k]) * Ju[k]
+            y[r] = s
+        _add_JtX(Ji, y, ncol, out[1])
+        # D u: Ad^-T diag(d(V_c,r)) Ad^-1 J u at CG (eq. 2.122)
+        damping.cg_twist(Vr, r_cg, Vc)
+        damping.diagonal(row[DAMPING_LINEAR], row[DAMPING_QUADRATIC], Vc, dd)
+        _damp(Ju, r_cg, dd, tmp, y)
+        _add_JtX(Ji, y, ncol, out[2])
+        _damp(Jc, r_cg, dd, tmp, y)  # Xi's -D H_m v_c
+        for k in range(6):
+            y[k] = -y[k]
+        _add_JtX(Ji, y, ncol, out[4])
+        # N (eq. 2.114, on the left-hand side)
+        _restoring(R_0b, R_b[i], row, env, up, tmp, W)
+        for k in range(6):
+            W[k] = -W[k]
+        _add_JtX(Ji, W, ncol, out[3])
+        # Xi = M_A a_c - C_A H_m v_c (- D H_m v_c above) + N_FK (eq. 2.129, ``terms``)
+        for r in range(6):
+            s = 0.0
+            for k in range(6):
+                s += Mi[r, k] * (Jac[k] - Jdc[k]) - Ci[r, k] * Jc[k]
+            y[r] = s
+        _add_JtX(Ji, y, ncol, out[4])
+        if changing:
+            _froude_krylov(R_0b, R_b[i], row, env, flow[2], tmp, W)
+            for k in range(6):
+                W[k] = -W[k]
+            _add_JtX(Ji, W, ncol, out[4])
 
 
 @njit(cache=True)
