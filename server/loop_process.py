@@ -242,6 +242,10 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     phase("compiling the closed loop's step (first start only)")
     simulation.step()
     simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
+    # and the hold's kernels: unloaded, the first e-stop stalled the loop 140-220 ms (18-27 periods)
+    simulation.estop = True
+    simulation.step()
+    simulation.estop = False
     simulation.reset()
     # and the state's wire values (the W_s distance kernel): the fork server's warm-up then leaves
     # its loop processes nothing to load (it took each of them 0.5 s)

@@ -1,28 +1,28 @@
-"""One control period of the closed loop in one compiled call (thesis Fig. 3.1), for one UVMS or many.
+"""One control period of the closed loop in compiled code (thesis Fig. 3.1), for one UVMS or many.
 
-:func:`advance` is the period that ``uvms.Simulation.step`` flies and ``uvms.SimulationBatch``
-flies N times: from the pilot's twist, already validated, in the tool frame and clipped
-(``uvms.control.command.tool_twist``), it computes
-1. J_e0 at the reference xi_d (eqs. 2.48-2.50, ``uvms.kinematics.dh``) and the arm's dexterity
-   factor of the vehicle weights (``redundancy.arm_dexterity``);
-2. the kinematic control (``uvms.control.period.kinematic_control``: governor, CLIK,
+A period, from the pilot's twist already validated, in the tool frame and clipped
+(``uvms.control.command.tool_twist``), is two compiled calls:
+1. J_e0 at the reference xi_d (eqs. 2.48-2.50) and the kinematic control
+   (``uvms.control.period.kinematic_control``: the arm's dexterity factor, governor, CLIK,
    Algorithms 1-2, eqs. 3.36-3.50);
-3. the sliding-mode controller at the measured state (eq. 3.28, ``uvms.control.smc``), its
+2. :func:`plant`: the sliding-mode controller at the measured state (eq. 3.28, ``uvms.control.smc``), its
    estimates at v_c at the vehicle (the water at the period's start);
-4. the plant over dt (``uvms.integrator.rk4``) with tau held, the ideal actuator clipped to
-   tau_limit, and the arm's hard stops (the impulse they pass on is the caller's,
-   ``uvms.simulation.hard_stop_impulse``);
-5. the end effector's poses at the new xi and xi_d, and the watchdog's checks
-   (``uvms.control.watchdog``).
-Each of those stays the one definition of its step: compiled as one call, the period pays one
-dispatch and no pinocchio call (the SMC's M_RB and C_RB are ``uvms.dynamics.bodies.products``').
-``mode`` picks the plant: :data:`DYNAMIC` (3-5 as above), :data:`KINEMATIC` (thesis 4.1: the plant
-follows the reference exactly) or :data:`CONTROL` (1-2 only: a vehicle with thrusters, whose
-allocation and lag ``Simulation`` runs).
+   then the plant over dt (``uvms.integrator.rk4``) with tau held, the ideal actuator clipped
+   to tau_limit, and the arm's hard stops (the impulse they pass on is the caller's,
+   ``uvms.simulation.hard_stop_impulse``), the end effector's poses at the new xi and xi_d, and
+   the watchdog's checks (``uvms.control.watchdog``).
+Each of those stays the one definition of its step; the period pays two dispatches and no
+pinocchio call (the SMC's M_RB and C_RB are ``uvms.dynamics.bodies.products``'). ``mode``
+picks the plant: :data:`DYNAMIC` (as above), :data:`KINEMATIC` (thesis 4.1: the plant follows
+the reference exactly) or :data:`CONTROL` (no plant call: a vehicle with thrusters, whose
+allocation and lag ``Simulation`` runs). ``uvms.Simulation.step`` makes the two calls.
 
-:func:`advance_many` is :func:`advance` for N independent UVMS of one model and one setting:
-state and outputs get a leading axis of N, and the arithmetic per UVMS is the same call, so a
-batch gives the same bits as N ``Simulation`` s.
+Two, not one fused call: numba generates the machine code of a function with all its callees
+again, so a third level on top of the two trees cost 13 s of every first start (20 s of
+``uvms serve``'s, measured). :func:`advance` is the fused period all the same, for
+:func:`advance_many`: N independent UVMS of one model and one setting, state and outputs with a
+leading axis of N, the same calls per UVMS, so a batch gives the same bits as N ``Simulation`` s
+(its first use pays that compilation).
 
 Sizes: n joints, nv = 6 + n, nq = 7 + n.
 """
@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from uvms.control import period, redundancy, reference, smc, watchdog
+from uvms.control import period, reference, smc, watchdog
 from uvms.dynamics import current as water
 from uvms.integrator import rk4
 from uvms.kinematics import dh
@@ -45,31 +45,22 @@ N_CHECKS = 5  # the watchdog's values (``watchdog.CHECKS``)
 
 
 @njit(cache=True)
-def advance(
-    mode, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev, event_flags, grad_prev, w_joint_prev, z,
-    uniform, profile, chain, body, MA, env, MRB, stiffness,
-    ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes, ws_order, p_bs, wi_radius,
-    q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars, event_vectors, shaping, limits, sigma_arm,
-    smc_scalars, Kq, smc_vectors, watchdog_limits,
-    V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
+def plant(
+    mode, xi, zeta, xi_d, zeta_d, zeta_d_dot, xi_d_next, pq_next, z, uniform,
+    profile, chain, body, MA, env, MRB, stiffness, q_min, q_max, dt, smc_scalars, Kq, smc_vectors, watchdog_limits,
     tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks,
 ):  # fmt: skip
-    """One control period; writes the outputs and returns (task scale, plant status, watchdog check).
+    """The SMC and the plant of one period after the kinematic control; writes the outputs, returns (status, check).
 
     Args:
-        mode: :data:`DYNAMIC`, :data:`KINEMATIC` or :data:`CONTROL`.
-        V_in: the pilot's twist, tool frame, clipped to its limits (6,) [m/s, rad/s].
+        mode: :data:`DYNAMIC` or :data:`KINEMATIC`.
         xi: the measured configuration at the period's start (nq,).
         zeta: the measured velocity at the period's start (nv,).
         xi_d: the reference configuration at the period's start (nq,).
-        zeta_d_prev: the last period's zeta_d (nv,).
-        pq_cmd_prev: the commanded end-effector pose [p, Q] before the period (7,).
-        poses: the end effector's poses of the last period (4, 4, 4) (``uvms.simulation.EEPoses``): g_be at xi
-            (not read), g_0e at xi, g_be_d and g_0e_d at xi_d.
-        nu_prev: as ``period.kinematic_control``.
-        event_flags: as ``period.kinematic_control``.
-        grad_prev: as ``period.kinematic_control``.
-        w_joint_prev: as ``period.kinematic_control``.
+        zeta_d: the period's reference velocity (nv,) (``period.kinematic_control``).
+        zeta_d_dot: its rate (nv,).
+        xi_d_next: the reference at the period's end (nq,).
+        pq_next: the commanded end-effector pose at the period's end (7,) (the watchdog's).
         z: the SMC's integral of the error (nv,).
         uniform: the current's uniform part during the period (2, 3) [m/s, m/s^2], F_0
             (``Water.advance``); the SMC's estimate is v_c at the vehicle at the period's start
@@ -81,79 +72,32 @@ def advance(
         env: [g, rho] (``Model.env``).
         MRB: its rigid-body inertias at the body origins (``Model.rigid_inertia_origin``).
         stiffness: (lambda_lin, lambda_quad) of ``Model.stiffness`` (2,).
-        ws_V: as ``period.kinematic_control``.
-        ws_F: as ``period.kinematic_control``.
-        ws_cells: as ``period.kinematic_control``.
-        ws_col_start: as ``period.kinematic_control``.
-        ws_col_tris: as ``period.kinematic_control``.
-        ws_lo: as ``period.kinematic_control``.
-        ws_inv_h: as ``period.kinematic_control``.
-        ws_boxes: as ``period.kinematic_control``.
-        ws_nodes: as ``period.kinematic_control``.
-        ws_order: as ``period.kinematic_control``.
-        p_bs: as ``period.kinematic_control``.
-        wi_radius: as ``period.kinematic_control``.
-        q_min: as ``period.kinematic_control``.
-        q_max: as ``period.kinematic_control``.
-        q_lo: as ``period.kinematic_control``.
-        q_hi: as ``period.kinematic_control``.
-        M_v: as ``period.kinematic_control``.
-        w_vehicle: as ``period.kinematic_control``.
-        governor_limits: as ``period.kinematic_control``.
-        event_scalars: as ``period.kinematic_control``.
-        event_vectors: as ``period.kinematic_control``.
-        shaping: as ``period.kinematic_control``.
-        limits: as ``period.kinematic_control``.
-        sigma_arm: the singularity threshold of ``redundancy.arm_dexterity`` (0 = the thesis').
+        q_min: the lower joint limits (n,) [rad]: the hard stops.
+        q_max: the upper joint limits (n,) [rad].
+        dt: the period [s].
         smc_scalars: [lambda, c, epsilon, tau_limit (inf = none), the estimate scales of M, C, D, N,
             Xi] (9,), indexed by this module's constants.
         Kq: the SMC's joint gains (n,).
         smc_vectors: rows K_i, K_d, K_s and the integral limit (4, nv).
         watchdog_limits: ``watchdog.bounds`` (5,).
-        V: output, as ``period.kinematic_control``.
-        pq_cmd: output, as ``period.kinematic_control``.
-        nu_d: output, as ``period.kinematic_control``.
-        cases: output, as ``period.kinematic_control``.
-        grad: output, as ``period.kinematic_control``.
-        w_joint: output, as ``period.kinematic_control``.
-        w: output, as ``period.kinematic_control``.
-        zeta_d: output, as ``period.kinematic_control``.
-        zeta_d_dot: output, as ``period.kinematic_control``.
-        xi_d_next: output, as ``period.kinematic_control``.
-        pq_next: output, as ``period.kinematic_control``.
         tau: output, the generalised forces held over the period (nv,) (zero without the SMC).
         saturated: output, which of them are at their limit (nv,) bool.
-        xi_next: output, the plant at the period's end (the reference's in :data:`KINEMATIC`; not
-            written in :data:`CONTROL`), the joints clamped to their limits.
+        xi_next: output, the plant at the period's end (the reference's in :data:`KINEMATIC`), the
+            joints clamped to their limits.
         zeta_next: output, its velocity; on a hard stop without the impulse it passes on.
         zeta_free: output, zeta at the period's end before the stops (:data:`DYNAMIC`).
         stop: output, the joints on a hard stop (n,) bool: the caller applies
             ``uvms.simulation.hard_stop_impulse`` and checks the watchdog again (numpy's solver:
             compiled, it would cost 11 s of every first start, for a rare event).
         z_next: output, the SMC's integral after the period.
-        poses_next: output, the poses (4, 4, 4) at xi_next and xi_d_next.
+        poses_next: output, the poses (4, 4, 4) at xi_next and xi_d_next (``uvms.simulation.EEPoses``).
         checks: output, the watchdog's values (5,).
 
     Returns:
-        (the task's scale, the plant's RK4 substeps or -1 / -2 as ``rk4`` (0 without a plant),
-        the first watchdog check violated or -1).
+        (the plant's RK4 substeps or -1 / -2 as ``rk4`` (0 without a plant), the first watchdog
+        check violated or -1).
     """
-    n = chain.shape[0]
     nv = zeta.shape[0]
-    # J_e0 at the reference: the body Jacobian of F_e = F_n depends on the joints only
-    J_all = np.empty((n + 1, 6, nv))
-    dh.jacobians(chain, xi_d[7:], J_all)
-    J = J_all[n]
-    k_v = redundancy.arm_dexterity(redundancy.arm_sigma_min(J), sigma_arm) if sigma_arm != 0.0 else 1.0
-    task_scale = period.kinematic_control(
-        V_in, J, k_v, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses[2], poses[3], poses[1], nu_prev, event_flags,
-        grad_prev, w_joint_prev, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes,
-        ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars,
-        event_vectors, shaping, limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next,
-        pq_next,
-    )  # fmt: skip
-    if mode == CONTROL:
-        return task_scale, 0, -1
     status = 0
     if mode == KINEMATIC:
         xi_next[:] = xi_d_next
@@ -173,34 +117,65 @@ def advance(
         smc._control(
             smc_scalars[LAM], smc_scalars[ATTITUDE], Kq, smc_vectors[KI], z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
             chain, body, MA, env, est, MRB, smc_scalars[SCALE], smc_vectors[KD], smc_vectors[KS], smc_scalars[EPSILON],
-            smc_scalars[TAU_LIMIT], smc_vectors[INTEGRAL_LIMIT], limits[period.DT], out, saturated,
+            smc_scalars[TAU_LIMIT], smc_vectors[INTEGRAL_LIMIT], dt, out, saturated,
         )  # fmt: skip
         tau[:] = out[4]
         z_next[:] = out[7]
-        status = rk4(
-            chain, body, MA, env, MRB, xi, zeta, tau, uniform, profile, limits[period.DT], stiffness[0], stiffness[1],
-            xi_next, zeta_next,
-        )  # fmt: skip
+        status = rk4(chain, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, stiffness[0], stiffness[1],
+                     xi_next, zeta_next)  # fmt: skip
         if status < 0:
-            return task_scale, status, -1
+            return status, -1
         zeta_free[:] = zeta_next
         stop[:] = reference.clamp_joints(xi_next, zeta_next, q_min, q_max)
     dh.ee_poses(chain, xi_next, poses_next[0], poses_next[1])
     dh.ee_poses(chain, xi_d_next, poses_next[2], poses_next[3])
     check = watchdog._first_violation(watchdog_limits, pq_next[0:3], poses_next[1], xi_next, xi_d_next, zeta_next,
                                       checks)  # fmt: skip
+    return status, check
+
+
+@njit(cache=True)
+def advance(
+    mode, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev, event_flags, grad_prev, w_joint_prev, z,
+    uniform, chain, sigma_arm, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes,
+    ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars,
+    event_vectors, shaping, limits, profile, chain_, body, MA, env, MRB, stiffness, q_min_, q_max_, dt, smc_scalars,
+    Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next,
+    pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks,
+):  # fmt: skip
+    """One whole period, as ``Simulation.step`` makes it: ``period.kinematic_control``, then :func:`plant`.
+
+    The arguments are theirs in their order: the kinematic control's (its state and z, the
+    current's ``uniform``, its constants from ``chain`` to ``limits``), the plant's constants
+    (``profile`` to ``watchdog_limits``; ``chain_``, ``q_min_`` and ``q_max_`` are the same arrays
+    again), then their outputs. Returns (task scale, plant status, watchdog check).
+    """
+    task_scale = period.kinematic_control(
+        V_in, chain, sigma_arm, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses[2], poses[3], poses[1], nu_prev,
+        event_flags, grad_prev, w_joint_prev, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h,
+        ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits,
+        event_scalars, event_vectors, shaping, limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
+        xi_d_next, pq_next,
+    )  # fmt: skip
+    if mode == CONTROL:
+        return task_scale, 0, -1
+    status, check = plant(
+        mode, xi, zeta, xi_d, zeta_d, zeta_d_dot, xi_d_next, pq_next, z, uniform, profile, chain_, body, MA, env, MRB,
+        stiffness, q_min_, q_max_, dt, smc_scalars, Kq, smc_vectors, watchdog_limits, tau, saturated, xi_next,
+        zeta_next, zeta_free, stop, z_next, poses_next, checks,
+    )  # fmt: skip
     return task_scale, status, check
 
 
 @njit(cache=True, parallel=True)
 def advance_many(
     mode, active, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev, event_flags, grad_prev,
-    w_joint_prev, z, uniform, profile, chain, body, MA, env, MRB, stiffness,
-    ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes, ws_order, p_bs, wi_radius,
-    q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars, event_vectors, shaping, limits, sigma_arm,
-    smc_scalars, Kq, smc_vectors, watchdog_limits,
-    V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
-    tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks, task_scale, status, check,
+    w_joint_prev, z, uniform, chain, sigma_arm, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h,
+    ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits,
+    event_scalars, event_vectors, shaping, limits, profile, chain_, body, MA, env, MRB, stiffness, q_min_, q_max_, dt,
+    smc_scalars, Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
+    xi_d_next, pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks, task_scale,
+    status, check,
 ):  # fmt: skip
     """:func:`advance` for every UVMS k with ``active[k]``: the arguments per UVMS with a leading axis N.
 
@@ -215,10 +190,10 @@ def advance_many(
             continue
         task_scale[k], status[k], check[k] = advance(
             mode, V_in[k], xi[k], zeta[k], xi_d[k], zeta_d_prev[k], pq_cmd_prev[k], poses[k], nu_prev[k],
-            event_flags[k], grad_prev[k], w_joint_prev[k], z[k], uniform[k], profile, chain, body, MA, env, MRB,
-            stiffness, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes,
-            ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars,
-            event_vectors, shaping, limits, sigma_arm, smc_scalars, Kq, smc_vectors, watchdog_limits,
+            event_flags[k], grad_prev[k], w_joint_prev[k], z[k], uniform[k], chain, sigma_arm, ws_V, ws_F, ws_cells,
+            ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max,
+            q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars, event_vectors, shaping, limits, profile, chain_,
+            body, MA, env, MRB, stiffness, q_min_, q_max_, dt, smc_scalars, Kq, smc_vectors, watchdog_limits,
             V[k], pq_cmd[k], nu_d[k], cases[k], grad[k], w_joint[k], w[k], zeta_d[k], zeta_d_dot[k], xi_d_next[k],
             pq_next[k], tau[k], saturated[k], xi_next[k], zeta_next[k], zeta_free[k], stop[k], z_next[k],
             poses_next[k], checks[k],

@@ -38,7 +38,7 @@ import numpy as np
 
 from uvms import closed_loop
 from uvms.actuation import ThrusterSet, allocate
-from uvms.control import governor, redundancy, reference, smc, vehicle, watchdog
+from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
 from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
@@ -264,11 +264,15 @@ class Simulation:
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
             math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,
         ])  # fmt: skip
-        # what closed_loop.advance reads of the model, W_s and the settings, in its argument order
-        self._period_constants: tuple[Any, ...] = (
-            self._water.profile, *self._model_arrays, *self._ws_arrays, m.q_min, m.q_max, self._q_lo, self._q_hi,
-            self._M_v, self._w_vehicle, self._governor_limits, *self._event_parameters, self._shaping,
-            self._period_limits, kc.singularity_threshold, *self._smc_arrays, self._watchdog_limits,
+        # what a period's two compiled calls read of the model, W_s and the settings, in their argument
+        # order: period.kinematic_control's after its state (chain and sigma_arm come first), closed_loop.plant's
+        self._kinematic_constants: tuple[Any, ...] = (
+            *self._ws_arrays, m.q_min, m.q_max, self._q_lo, self._q_hi, self._M_v, self._w_vehicle,
+            self._governor_limits, *self._event_parameters, self._shaping, self._period_limits,
+        )  # fmt: skip
+        self._plant_constants: tuple[Any, ...] = (
+            self._water.profile, *self._model_arrays, m.q_min, m.q_max, config.dt, *self._smc_arrays,
+            self._watchdog_limits,
         )  # fmt: skip
 
     # -- state ---------------------------------------------------------------------------------
@@ -395,7 +399,7 @@ class Simulation:
         if st.holding:
             st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": "", "actuators_off": False})
         m = self.model
-        # kinematic control, and without thrusters the SMC, plant and watchdog, in one compiled call
+        # the kinematic control, then without thrusters the SMC, plant and watchdog: two compiled calls
         mode = (
             closed_loop.KINEMATIC if cfg.kinematic_only
             else closed_loop.DYNAMIC if m.thrusters is None else closed_loop.CONTROL
@@ -414,13 +418,20 @@ class Simulation:
         cases = np.empty(5, dtype=np.int64)
         g, checks = np.empty((4, 4, 4)), np.empty(closed_loop.N_CHECKS)
         water, uniform = self._water.advance(st.current)
-        args = (
-            mode, V_in, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, st.poses.all, ev.nu_d,
-            np.array([ev.return_to_wi, ev.return_to_psi_i]), st.weights.grad_prev, st.weights.w_joint, st.z,
-            uniform, *self._period_constants, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
-            xi_d_next, pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, g, checks,
+        kc_args = (
+            V_in, m.chain, kc.singularity_threshold, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, st.poses.g_be_d,
+            st.poses.g_0e_d, st.poses.g_0e, ev.nu_d, np.array([ev.return_to_wi, ev.return_to_psi_i]),
+            st.weights.grad_prev, st.weights.w_joint, *self._kinematic_constants,
+            V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
         )  # fmt: skip
-        task_scale, status, check = closed_loop.advance(*args)
+        task_scale = period.kinematic_control(*kc_args)
+        status, check = 0, -1
+        if mode != closed_loop.CONTROL:
+            plant_args = (
+                mode, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, xi_d_next, pq_next, st.z, uniform,
+                *self._plant_constants, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, g, checks,
+            )  # fmt: skip
+            status, check = closed_loop.plant(*plant_args)
         if status < 0:
             raise diverged(status, dt, st.zeta, tau)
         limited, lin, ang, to_wi, to_psi_i = cases.tolist()

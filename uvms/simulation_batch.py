@@ -196,7 +196,8 @@ class SimulationBatch:
         mode = closed_loop.KINEMATIC if self.config.kinematic_only else closed_loop.DYNAMIC
         args = (
             mode, active, V_in, old["xi"], old["zeta"], old["xi_d"], old["zeta_d"], old["pq_cmd"], old["poses"],
-            old["nu_d"], old["event_flags"], old["grad"], old["w_joint"], old["z"], uniform, *sim._period_constants,
+            old["nu_d"], old["event_flags"], old["grad"], old["w_joint"], old["z"], uniform, m.chain,
+            kc.singularity_threshold, *sim._kinematic_constants, *sim._plant_constants,
             V, pq_cmd, new["nu_d"], cases, new["grad"], new["w_joint"], w, new["zeta_d"], new["zeta_d_dot"],
             new["xi_d"], new["pq_cmd"], new["tau"], saturated, new["xi"], new["zeta"], zeta_free, stop, new["z"],
             new["poses"], checks, task_scale, status, check,

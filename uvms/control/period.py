@@ -1,7 +1,8 @@
 """The kinematic control of one control period, in one compiled call (thesis 3.2, eqs. 3.36-3.68).
 
 :func:`kinematic_control` is what ``uvms.Simulation.step`` runs between the pilot's validated
-twist and the sliding-mode controller: the command governor (``uvms.control.governor``), the
+twist and the sliding-mode controller: J_e0 at the reference and the arm's dexterity factor
+(``redundancy.arm_dexterity``), the command governor (``uvms.control.governor``), the
 closed-loop inverse kinematics (``reference.clik``), Algorithms 1-2 with the reference model
 (``uvms.control.vehicle``) and the thrust bound of the vehicle reference, then
 :func:`resolve_reference`. Each of those stays the one definition of its step (the Python entry
@@ -29,6 +30,7 @@ from numba import njit
 
 from uvms.control import governor, redundancy, reference, vehicle
 from uvms.geometry.quaternion import rotation, to_rpy
+from uvms.kinematics.dh import jacobians
 from uvms.workspace._bvh import unsigned_distance_many
 from uvms.workspace._grid import contains_many
 
@@ -44,8 +46,8 @@ N_LIMITS = 16
 @njit(cache=True)
 def kinematic_control(
     V_in: np.ndarray,
-    J: np.ndarray,
-    k_v: float,
+    chain: np.ndarray,
+    sigma_arm: float,
     xi: np.ndarray,
     zeta: np.ndarray,
     xi_d: np.ndarray,
@@ -97,8 +99,9 @@ def kinematic_control(
 
     Args:
         V_in: the pilot's twist, tool frame, clipped to its limits (6,) [m/s, rad/s].
-        J: J_e0 at the reference xi_d (eq. 2.49), (6, nv).
-        k_v: the factor of the vehicle weights (``redundancy.arm_dexterity``; 1 = the thesis').
+        chain: the model's chain rows (``Model.chain``): J_e0 at the reference xi_d (eq. 2.49).
+        sigma_arm: the singularity threshold of ``redundancy.arm_dexterity``, the factor of the
+            vehicle weights (0 = the thesis' constant weights).
         xi: measured configuration (nq,).
         zeta: measured velocity (nv,).
         xi_d: reference configuration at the period's start (nq,).
@@ -150,6 +153,12 @@ def kinematic_control(
         pq_next: output, as :func:`resolve_reference`.
     """
     dt = limits[DT]
+    # J_e0 at the reference: the body Jacobian of F_e = F_n depends on the joints only
+    n = chain.shape[0]
+    J_all = np.empty((n + 1, 6, 6 + n))
+    jacobians(chain, xi_d[7:], J_all)
+    J = J_all[n]
+    k_v = redundancy.arm_dexterity(redundancy.arm_sigma_min(J), sigma_arm) if sigma_arm != 0.0 else 1.0
     R_0b_d = np.empty((3, 3))
     rotation(xi_d[3:7], R_0b_d)
     # W_s at the reference end effector (the grid, as Workspace.contains)
