@@ -192,7 +192,7 @@ def loop_cached() -> bool:
     from uvms._numba_cache import cached
     from uvms.control import period, smc
 
-    kernels = (period.kinematic_control, period.resolve_reference, smc._control, closed_loop.advance)
+    kernels = (period.kinematic_control, period.resolve_reference, smc._control, closed_loop.plant)
     return plant_cached() and cached(*kernels)
 
 
