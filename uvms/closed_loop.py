@@ -1,28 +1,28 @@
-"""One control period of the closed loop in compiled code (thesis Fig. 3.1), for one UVMS or many.
+"""The control period of the closed loop fused into compiled calls (thesis Fig. 3.1), for one UVMS or many.
 
 A period, from the pilot's twist already validated, in the tool frame and clipped
-(``uvms.control.command.tool_twist``), is two compiled calls:
+(``uvms.control.command.tool_twist``), is
 1. J_e0 at the reference xi_d (eqs. 2.48-2.50) and the kinematic control
    (``uvms.control.period.kinematic_control``: the arm's dexterity factor, governor, CLIK,
-   Algorithms 1-2, eqs. 3.36-3.50);
-2. :func:`plant`: the sliding-mode controller at the measured state (eq. 3.28, ``uvms.control.smc``), its
-   estimates at v_c at the vehicle (the water at the period's start);
-   then the plant over dt (``uvms.integrator.rk4``) with tau held, the ideal actuator clipped
-   to tau_limit, and the arm's hard stops (the impulse they pass on is the caller's,
-   ``uvms.simulation.hard_stop_impulse``), the end effector's poses at the new xi and xi_d, and
-   the watchdog's checks (``uvms.control.watchdog``).
-Each of those stays the one definition of its step; the period pays two dispatches and no
-pinocchio call (the SMC's M_RB and C_RB are ``uvms.dynamics.bodies.products``'). ``mode``
-picks the plant: :data:`DYNAMIC` (as above), :data:`KINEMATIC` (thesis 4.1: the plant follows
-the reference exactly) or :data:`CONTROL` (no plant call: a vehicle with thrusters, whose
-allocation and lag ``Simulation`` runs). ``uvms.Simulation.step`` makes the two calls.
+   Algorithms 1-2, eqs. 3.36-3.50), one compiled call;
+2. :func:`plant`: the sliding-mode controller at the measured state (eq. 3.28, ``uvms.control.smc``,
+   its terms ``uvms.dynamics.bodies.products``: no pinocchio call), its estimates at v_c at the
+   vehicle (the water at the period's start), the plant over dt (``uvms.integrator.rk4``) with
+   tau held, the ideal actuator clipped to tau_limit, and the arm's hard stops (the impulse
+   they pass on is the caller's, ``uvms.simulation.hard_stop_impulse``), the end effector's
+   poses at the new xi and xi_d, and the watchdog's checks (``uvms.control.watchdog``).
+Each of those stays the one definition of its step. ``mode`` picks the plant: :data:`DYNAMIC`
+(as above), :data:`KINEMATIC` (thesis 4.1: the plant follows the reference exactly) or
+:data:`CONTROL` (1 only: a vehicle with thrusters, whose allocation and lag ``Simulation`` runs).
 
-Two, not one fused call: numba generates the machine code of a function with all its callees
-again, so a third level on top of the two trees cost 13 s of every first start (20 s of
-``uvms serve``'s, measured). :func:`advance` is the fused period all the same, for
-:func:`advance_many`: N independent UVMS of one model and one setting, state and outputs with a
-leading axis of N, the same calls per UVMS, so a batch gives the same bits as N ``Simulation`` s
-(its first use pays that compilation).
+:func:`advance` is the whole period fused, and :func:`advance_many` N independent UVMS of one
+model and one setting (state and outputs with a leading axis of N): ``uvms.SimulationBatch``.
+``uvms.Simulation.step`` makes the kinematic control's call and then 2 through its Python entries
+(``Simulation._control_and_plant``: the same kernels in the same order, so a batch gives the
+same bits as N ``Simulation`` s): numba generates a function's machine code again with all its
+callees, and fusing the plant's half into the server's loop cost each first start of
+``uvms serve`` 8-12 s (72-84 s against 57-71 s, alternating cold starts), the fused period
+13-20 s. A batch pays that compilation at its first use.
 
 Sizes: n joints, nv = 6 + n, nq = 7 + n.
 """
@@ -143,7 +143,7 @@ def advance(
     Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next,
     pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks,
 ):  # fmt: skip
-    """One whole period, as ``Simulation.step`` makes it: ``period.kinematic_control``, then :func:`plant`.
+    """One whole period: ``period.kinematic_control``, then :func:`plant` (unless ``mode`` is :data:`CONTROL`).
 
     The arguments are theirs in their order: the kinematic control's (its state and z, the
     current's ``uniform``, its constants from ``chain`` to ``limits``), the plant's constants

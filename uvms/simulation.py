@@ -36,7 +36,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from uvms import closed_loop
 from uvms.actuation import ThrusterSet, allocate
 from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
 from uvms.control.command import tool_twist
@@ -46,7 +45,7 @@ from uvms.dynamics.current import Water, WaterState
 from uvms.errors import CommandError, ConfigError, WorkspaceError
 from uvms.geometry.quaternion import from_rotation, rotation_matrix
 from uvms.geometry.se3 import homogeneous
-from uvms.integrator import diverged, integrate
+from uvms.integrator import integrate
 from uvms.kinematics import dh
 from uvms.model import Model, load_model
 from uvms.telemetry import Telemetry
@@ -399,25 +398,11 @@ class Simulation:
         if st.holding:
             st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": "", "actuators_off": False})
         m = self.model
-        # the kinematic control, then without thrusters the SMC, plant and watchdog: two compiled calls
-        mode = (
-            closed_loop.KINEMATIC if cfg.kinematic_only
-            else closed_loop.DYNAMIC if m.thrusters is None else closed_loop.CONTROL
-        )  # fmt: skip
+        # the kinematic control in one compiled call (J_e0 at xi_d to xi_d_next), then the SMC and the plant
         nv, nq, n, ev = m.nv, m.nq, m.n_joints, st.events
         V, pq_cmd, nu_d, grad, w_joint = np.empty(6), np.empty(7), np.empty(6), np.empty(n), np.empty(n)
         w, zeta_d, zeta_d_dot, xi_d_next, pq_next = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nq), np.empty(7)
-        tau, zeta_next, zeta_free, z_next, xi_next = (
-            np.empty(nv),
-            np.empty(nv),
-            np.empty(nv),
-            np.empty(nv),
-            np.empty(nq),
-        )
-        saturated, stop = np.empty(nv, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         cases = np.empty(5, dtype=np.int64)
-        g, checks = np.empty((4, 4, 4)), np.empty(closed_loop.N_CHECKS)
-        water, uniform = self._water.advance(st.current)
         kc_args = (
             V_in, m.chain, kc.singularity_threshold, st.xi, st.zeta, st.xi_d, st.zeta_d, st.pq_cmd, st.poses.g_be_d,
             st.poses.g_0e_d, st.poses.g_0e, ev.nu_d, np.array([ev.return_to_wi, ev.return_to_psi_i]),
@@ -425,32 +410,19 @@ class Simulation:
             V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next, pq_next,
         )  # fmt: skip
         task_scale = period.kinematic_control(*kc_args)
-        status, check = 0, -1
-        if mode != closed_loop.CONTROL:
-            plant_args = (
-                mode, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, xi_d_next, pq_next, st.z, uniform,
-                *self._plant_constants, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, g, checks,
-            )  # fmt: skip
-            status, check = closed_loop.plant(*plant_args)
-        if status < 0:
-            raise diverged(status, dt, st.zeta, tau)
         limited, lin, ang, to_wi, to_psi_i = cases.tolist()
         events = vehicle.EventState(bool(to_wi), bool(to_psi_i), lin, ang, nu_d)
         weights = redundancy.WeightState(grad, w_joint)
-        if mode == closed_loop.CONTROL:
-            ps = self._control_and_plant(st, zeta_d, zeta_d_dot)
-            poses = EEPoses.at(m, ps.xi, xi_d_next)
-            trip = watchdog.check(self._watchdog_limits, pq_next[0:3], poses.g_0e, ps.xi, xi_d_next, ps.zeta)
+
+        # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1): the compiled kernels
+        # of closed_loop.plant, which a batch runs fused (here as separate calls: a fused one cost
+        # every first start 8-12 s more, measured on uvms serve)
+        if cfg.kinematic_only:
+            ps = self._kinematic_plant(st, xi_d_next, zeta_d)
         else:
-            poses = EEPoses(g)
-            if mode == closed_loop.DYNAMIC and stop.any():
-                zeta_next = self._stopped(xi_next, zeta_free, zeta_next)
-                check = watchdog._first_violation(self._watchdog_limits, pq_next[0:3], g[1], xi_next, xi_d_next,
-                                                  zeta_next, checks)  # fmt: skip
-            ps = PlantStep(
-                tau, saturated, xi_next, zeta_next, stop, z_next, st.thrust, self._no_thrust_saturation, water
-            )
-            trip = watchdog.describe(check, checks, self._watchdog_limits)
+            ps = self._control_and_plant(st, zeta_d, zeta_d_dot)
+        poses = EEPoses.at(m, ps.xi, xi_d_next)
+        trip = watchdog.check(self._watchdog_limits, pq_next[0:3], poses.g_0e, ps.xi, xi_d_next, ps.zeta)
         self._state = LoopState(
             t=st.t + dt, xi=ps.xi, zeta=ps.zeta, xi_d=xi_d_next, zeta_d=zeta_d, zeta_d_dot=zeta_d_dot,
             weights=weights, events=events, current=ps.current, pq_cmd=pq_next, poses=poses, tau=ps.tau, z=ps.z,
