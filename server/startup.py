@@ -188,12 +188,10 @@ def plant_cached() -> bool:
 
 def loop_cached() -> bool:
     """Whether the numba cache holds the whole closed loop's kernels (a start then compiles nothing of it)."""
-    from uvms import closed_loop
     from uvms._numba_cache import cached
     from uvms.control import period, smc
 
-    kernels = (period.kinematic_control, period.resolve_reference, smc._control, closed_loop.plant)
-    return plant_cached() and cached(*kernels)
+    return plant_cached() and cached(period.kinematic_control, period.resolve_reference, smc._control)
 
 
 def helper_command(model: str | None) -> list[str]:

@@ -25,7 +25,7 @@ from test_server_helpers import served
 from uvms._numba_cache import configure
 
 # a kernel of the closed loop, left out of the copied cache so that the start compiles it
-LOOP_KERNELS = ("smc.*", "closed_loop.*")  # the loop calls the SMC inside closed_loop.plant
+LOOP_KERNELS = ("smc.*",)
 
 
 def _cache_to_compile(tmp_path: Path) -> Path:
