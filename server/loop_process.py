@@ -242,7 +242,8 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
     phase("compiling the closed loop's step (first start only)")
     simulation.step()
     simulation.step(np.full(6, 1e-3), "vehicle")  # a moving command reaches the governor's kernel
-    # and the hold's kernels: unloaded, the first e-stop stalled the loop 140-220 ms (18-27 periods)
+    # and the hold's kernels: else the first e-stop loads them in the loop's thread, 47 ms (6 periods)
+    # with a warm cache, 1.9 s on a first start (it compiled watchdog.runaway)
     simulation.estop = True
     simulation.step()
     simulation.estop = False

@@ -21,8 +21,8 @@ model and one setting (state and outputs with a leading axis of N): ``uvms.Simul
 (``Simulation._control_and_plant``: the same kernels in the same order, so a batch gives the
 same bits as N ``Simulation`` s): numba generates a function's machine code again with all its
 callees, and fusing the plant's half into the server's loop cost each first start of
-``uvms serve`` 8-12 s (72-84 s against 57-71 s, alternating cold starts), the fused period
-13-20 s. A batch pays that compilation at its first use.
+``uvms serve`` 6-15 s (73-81 s against 62-71 s, alternating cold starts), the whole period
+fused 9-20 s (72-84 s against 57-63 s). A batch pays that compilation at its first use.
 
 Sizes: n joints, nv = 6 + n, nq = 7 + n.
 """

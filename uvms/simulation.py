@@ -416,7 +416,7 @@ class Simulation:
 
         # sliding-mode control and plant (3.1), or the kinematic-only plant (4.1): the compiled kernels
         # of closed_loop.plant, which a batch runs fused (here as separate calls: a fused one cost
-        # every first start 8-12 s more, measured on uvms serve)
+        # every first start 6-15 s more, measured on uvms serve)
         if cfg.kinematic_only:
             ps = self._kinematic_plant(st, xi_d_next, zeta_d)
         else:
