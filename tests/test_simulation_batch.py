@@ -125,3 +125,27 @@ def test_a_batch_gives_the_same_bits_on_one_thread_or_all():
     with pytest.raises(CommandError) as err:
         SimulationBatch(2, threads=0)
     assert err.value.loc == ("threads",)
+
+
+def test_a_uvms_whose_plant_blows_up_waits_at_its_last_state_with_the_reason():
+    # gains that make the sampled loop unstable, no tau limit and no watchdog to hold it first
+    base = ControlConfig.of_model(uvms.load_model())
+    off = dict.fromkeys(("max_ee_error", "max_joint_error", "max_vehicle_speed", "max_vehicle_rate", "max_joint_rate"))
+    cfg = base.replace(
+        watchdog=base.watchdog.replace(**{k: 0.0 for k in off}), smc=base.smc.replace(Kd=base.smc.Kd * 1e4, tau_limit=None)
+    )
+    twist = [0.1, 0.0, 0.0, 0.0, 0.0, 0.1]
+    sim = Simulation(config=cfg)
+    sim.step(twist)
+    with pytest.raises(uvms.SimulationDiverged) as err:
+        sim.step(twist)
+    batch = SimulationBatch(2, config=cfg)
+    batch.step(twist)
+    before = batch.state(0)
+    batch.step(twist)
+    assert batch.diverged == [str(err.value)] * 2  # Simulation's own words
+    _same(batch.state(0), before, "left at its last state")
+    batch.step(twist)  # not stepped again
+    _same(batch.state(0), before, "not stepped again")
+    batch.reset(0)
+    assert batch.diverged == ["", str(err.value)] and batch.t[0] == 0.0
