@@ -130,10 +130,11 @@ def test_a_batch_gives_the_same_bits_on_one_thread_or_all():
 def test_a_uvms_whose_plant_blows_up_waits_at_its_last_state_with_the_reason():
     # gains that make the sampled loop unstable, no tau limit and no watchdog to hold it first
     base = ControlConfig.of_model(uvms.load_model())
-    off = dict.fromkeys(("max_ee_error", "max_joint_error", "max_vehicle_speed", "max_vehicle_rate", "max_joint_rate"))
-    cfg = base.replace(
-        watchdog=base.watchdog.replace(**{k: 0.0 for k in off}), smc=base.smc.replace(Kd=base.smc.Kd * 1e4, tau_limit=None)
+    off = dict.fromkeys(
+        ("max_ee_error", "max_joint_error", "max_vehicle_speed", "max_vehicle_rate", "max_joint_rate"), 0.0
     )
+    watchdog = base.watchdog.replace(**off)
+    cfg = base.replace(watchdog=watchdog, smc=base.smc.replace(Kd=base.smc.Kd * 1e4, tau_limit=None))
     twist = [0.1, 0.0, 0.0, 0.0, 0.0, 0.1]
     sim = Simulation(config=cfg)
     sim.step(twist)
