@@ -12,8 +12,8 @@ A period, from the pilot's twist already validated, in the tool frame and clippe
    they pass on is the caller's, ``uvms.simulation.hard_stop_impulse``), the end effector's
    poses at the new xi and xi_d, and the watchdog's checks (``uvms.control.watchdog``).
 Each of those stays the one definition of its step. ``mode`` picks the plant: :data:`DYNAMIC`
-(as above), :data:`KINEMATIC` (thesis 4.1: the plant follows the reference exactly) or
-:data:`CONTROL` (1 only: a vehicle with thrusters, whose allocation and lag ``Simulation`` runs).
+(as above) or :data:`KINEMATIC` (thesis 4.1: the plant follows the reference exactly). A
+vehicle with thrusters (their allocation and lag) takes ``Simulation``'s own path.
 
 :func:`advance` is the whole period fused, and :func:`advance_many` N independent UVMS of one
 model and one setting (state and outputs with a leading axis of N): ``uvms.SimulationBatch``.
@@ -37,7 +37,7 @@ from uvms.dynamics import current as water
 from uvms.integrator import rk4
 from uvms.kinematics import dh
 
-DYNAMIC, KINEMATIC, CONTROL = 0, 1, 2  # the plant of a period (``mode``)
+DYNAMIC, KINEMATIC = 0, 1  # the plant of a period (``mode``)
 # SMC settings packed for the period: entries of ``smc_scalars`` and rows of ``smc_vectors`` (nv,)
 LAM, ATTITUDE, EPSILON, TAU_LIMIT, SCALE = 0, 1, 2, 3, slice(4, 9)
 KI, KD, KS, INTEGRAL_LIMIT = range(4)
@@ -143,7 +143,7 @@ def advance(
     Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot, xi_d_next,
     pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks,
 ):  # fmt: skip
-    """One whole period: ``period.kinematic_control``, then :func:`plant` (unless ``mode`` is :data:`CONTROL`).
+    """One whole period: ``period.kinematic_control``, then :func:`plant`.
 
     The arguments are theirs in their order: the kinematic control's (its state and z, the
     current's ``uniform``, its constants from ``chain`` to ``limits``), the plant's constants
@@ -157,8 +157,6 @@ def advance(
         event_scalars, event_vectors, shaping, limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
         xi_d_next, pq_next,
     )  # fmt: skip
-    if mode == CONTROL:
-        return task_scale, 0, -1
     status, check = plant(
         mode, xi, zeta, xi_d, zeta_d, zeta_d_dot, xi_d_next, pq_next, z, uniform, profile, chain_, body, MA, env, MRB,
         stiffness, q_min_, q_max_, dt, smc_scalars, Kq, smc_vectors, watchdog_limits, tau, saturated, xi_next,

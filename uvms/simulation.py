@@ -251,20 +251,16 @@ class Simulation:
         self._model_arrays = (m.chain, m.body_array, m.added_mass_origin, m.env, m.rigid_inertia_origin, stiffness)
         k = sc.estimate_scale
         # in the order of uvms.closed_loop's constants
-        scalars = [
-            sc.lam,
-            sc.c,
-            sc.boundary_layer,
-            np.inf if sc.tau_limit is None else sc.tau_limit,
-            *k.model_dump().values(),
-        ]
+        limit = np.inf if sc.tau_limit is None else sc.tau_limit
+        scalars = [sc.lam, sc.c, sc.boundary_layer, limit, k.M, k.C, k.D, k.N, k.Xi]
         self._smc_arrays = (np.array(scalars), sc.Kq, np.stack([sc.Ki, sc.Kd, sc.Ks, sc.integral_limit]))
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
             math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,
         ])  # fmt: skip
-        # what a period's two compiled calls read of the model, W_s and the settings, in their argument
-        # order: period.kinematic_control's after its state (chain and sigma_arm come first), closed_loop.plant's
+        # what the period's compiled kernels read of the model, W_s and the settings, in their argument
+        # order: period.kinematic_control's after its state (chain and sigma_arm come first), and
+        # closed_loop.plant's (the batch's fused period)
         self._kinematic_constants: tuple[Any, ...] = (
             *self._ws_arrays, m.q_min, m.q_max, self._q_lo, self._q_hi, self._M_v, self._w_vehicle,
             self._governor_limits, *self._event_parameters, self._shaping, self._period_limits,
@@ -397,7 +393,6 @@ class Simulation:
             return self._hold()
         if st.holding:
             st = self._state = LoopState(**{**st.__dict__, "holding": False, "trip": "", "actuators_off": False})
-        m = self.model
         # the kinematic control in one compiled call (J_e0 at xi_d to xi_d_next), then the SMC and the plant
         nv, nq, n, ev = m.nv, m.nq, m.n_joints, st.events
         V, pq_cmd, nu_d, grad, w_joint = np.empty(6), np.empty(7), np.empty(6), np.empty(n), np.empty(n)

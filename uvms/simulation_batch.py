@@ -23,7 +23,7 @@ import numpy as np
 
 from uvms import closed_loop
 from uvms.control import redundancy, vehicle, watchdog
-from uvms.control.command import FRAMES, tool_twist
+from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig
 from uvms.dynamics.current import WaterState
 from uvms.errors import CommandError, SimulationDiverged
@@ -141,8 +141,6 @@ class SimulationBatch:
             CommandError: not (N, 6) or (6,) finite numbers, or an unknown frame (nothing is stepped).
         """
         N, m, sim = self.n, self.model, self._sim
-        if frame not in FRAMES:
-            raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
         try:
             raw = np.broadcast_to(np.asarray(np.zeros(6) if ee_twist is None else ee_twist, dtype=float), (N, 6))
         except (TypeError, ValueError):
@@ -154,22 +152,14 @@ class SimulationBatch:
         old = self._a
         kc = self.config.kinematic
         limits = (kc.max_ee_speed, kc.max_ee_rate)
-        if frame == "tool":
-            # tool_twist's arithmetic, for all at once: each part's norm, then the clip
-            V_in = raw.copy()
-            for part, lim in ((slice(0, 3), limits[0]), (slice(3, 6), limits[1])):
-                x = V_in[:, part]
-                norm = np.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
-                over = norm > lim
-                x[over] *= (lim / norm[over])[:, None]
-        else:
-            V_in = np.empty((N, 6))
-            for k in range(N):
-                R_0b_d = rotation_matrix(old["xi_d"][k, 3:7])
-                V_in[k] = tool_twist(raw[k], frame, R_0b_d, old["poses"][k, 2, 0:3, 0:3], limits)[0]
+        V_in = np.empty((N, 6))
+        for k in range(N):  # Simulation.step's own check, frame and clip (the frame's error from row 0)
+            R_0b_d = rotation_matrix(old["xi_d"][k, 3:7])
+            V_in[k] = tool_twist(raw[k], frame, R_0b_d, old["poses"][k, 2, 0:3, 0:3], limits)[0]
         moving = V_in.any(axis=1)
         tripped = np.array([bool(t) for t in self._trip])
-        rare = self.estop | (tripped & ~moving) | np.array([d != "" for d in self._diverged])
+        blown = np.array([d != "" for d in self._diverged])
+        rare = self.estop | (tripped & ~moving) | blown
         if m.thrusters is not None:
             rare[:] = True
         for k in np.flatnonzero(tripped & moving & ~rare).tolist():
@@ -209,9 +199,8 @@ class SimulationBatch:
             self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
             active[k] = False
         if mode == closed_loop.DYNAMIC:
-            for k in np.flatnonzero(
-                active & stop.any(axis=1)
-            ).tolist():  # a joint on its stop: Simulation.step's impulse
+            # a joint on its stop: Simulation.step's impulse, and the watchdog after it
+            for k in np.flatnonzero(active & stop.any(axis=1)).tolist():
                 new["zeta"][k] = sim._stopped(new["xi"][k], zeta_free[k], new["zeta"][k])
                 check[k] = watchdog._first_violation(
                     sim._watchdog_limits, new["pq_cmd"][k, 0:3], new["poses"][k, 1], new["xi"][k], new["xi_d"][k],
@@ -230,7 +219,7 @@ class SimulationBatch:
         for key, v in new.items():
             v[~active] = old[key][~active]
         self._a = new
-        for k in np.flatnonzero(rare & ~np.array([d != "" for d in self._diverged])).tolist():
+        for k in np.flatnonzero(rare & ~blown).tolist():
             sim.restore(self.state(k))
             sim.estop = bool(self.estop[k])
             try:
