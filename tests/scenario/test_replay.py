@@ -1,4 +1,4 @@
-"""The reference UVMS replays bit for bit what main flew since the period became one compiled call.
+"""The reference UVMS replays bit for bit what main flies since its dynamics sum composite inertias.
 
 Each file holds, as exact hexadecimal floats, the first 2 s of three shipped runs (the last xi,
 zeta and end-effector position, and tau at the first, middle and last period):
@@ -6,10 +6,14 @@ zeta and end-effector position, and tau at the first, middle and last period):
   Every size now comes from the model; that arithmetic stayed to the bit until the period moved
   into one compiled call (``uvms.closed_loop``), whose J_e0 and SMC terms come from the compiled
   per-body sums and products instead of pinocchio and matrices: the same equations in another
-  order of operations. Those runs now stay within ``ROUNDING`` of it (measured: 4.4e-14 of the
-  largest value, tau of thesis-4.3-total).
-- replay_compiled_period.json: computed by that change; from there on, not a bit may change
-  where the algorithm is unchanged.
+  order of operations.
+- replay_compiled_period.json: computed by that change.
+- replay_composite_inertia.json: computed since the plant's M and bias are summed in F_b with
+  composite inertias and J_i0_dot is applied without being formed (``uvms.dynamics.bodies.bias_into``),
+  and the SMC's C products take no 6x6 matrix: again the same equations in another order. From
+  here on, not a bit may change where the algorithm is unchanged.
+The earlier recordings stay within ``ROUNDING`` (measured: 4.4e-14 of the largest value from
+b93bd60's, tau of thesis-4.3-total; 1.1e-15 from the compiled period's, tau of thesis-4.2-smc).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from uvms.scenario.runner import run_scenario
 from uvms.scenario.spec import load_scenario
 
 HERE = Path(__file__).parent
-RECORDED = json.loads((HERE / "replay_compiled_period.json").read_text())
-BEFORE = json.loads((HERE / "replay_b93bd60.json").read_text())
+RECORDED = json.loads((HERE / "replay_composite_inertia.json").read_text())
+BEFORE = {name: json.loads((HERE / f"replay_{name}.json").read_text()) for name in ("b93bd60", "compiled_period")}
 ROUNDING = 1e-12  # of the largest |value| of a quantity: rounding, not a changed algorithm
 
 
@@ -42,6 +46,7 @@ def test_the_reference_replays_bit_for_bit(name: str) -> None:
     for key, values in RECORDED[name].items():
         expected = np.array([float.fromhex(v) for v in values])
         assert np.array_equal(np.ravel(now[key]), expected), f"{name}: {key}"
-        before = np.array([float.fromhex(v) for v in BEFORE[name][key]])
-        error = np.abs(np.ravel(now[key]) - before).max() / np.abs(before).max()
-        assert error <= ROUNDING, f"{name}: {key} moved {error:.1e} from b93bd60's"
+        for commit, recording in BEFORE.items():
+            before = np.array([float.fromhex(v) for v in recording[name][key]])
+            error = np.abs(np.ravel(now[key]) - before).max() / np.abs(before).max()
+            assert error <= ROUNDING, f"{name}: {key} moved {error:.1e} from {commit}'s"

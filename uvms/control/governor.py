@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from uvms.control.redundancy import arm_sigma_min, arm_singular
+from uvms.control.redundancy import arm_sigma_at_least, arm_sigma_min, arm_singular
 from uvms.control.reference import pose_error
 
 REASONS = (
@@ -101,7 +101,7 @@ def govern(
     flags = 0
     Vs = V.copy()
     s0, s1 = limits[9], limits[10]
-    if s1 > s0 and arm_sigma_min(J) < s1:
+    if s1 > s0 and not arm_sigma_at_least(J, s1) and arm_sigma_min(J) < s1:
         sigma, u_min = arm_singular(J)
         c = u_min @ (V - V_vehicle)
         k = max(0.0, min(1.0, (sigma - s0) / (s1 - s0)))

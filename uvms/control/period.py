@@ -158,7 +158,9 @@ def kinematic_control(
     J_all = np.empty((n + 1, 6, 6 + n))
     jacobians(chain, xi_d[7:], J_all)
     J = J_all[n]
-    k_v = redundancy.arm_dexterity(redundancy.arm_sigma_min(J), sigma_arm) if sigma_arm != 0.0 else 1.0
+    k_v = 1.0
+    if sigma_arm != 0.0 and not redundancy.arm_sigma_at_least(J, sigma_arm):
+        k_v = redundancy.arm_dexterity(redundancy.arm_sigma_min(J), sigma_arm)
     R_0b_d = np.empty((3, 3))
     rotation(xi_d[3:7], R_0b_d)
     # W_s at the reference end effector (the grid, as Workspace.contains)

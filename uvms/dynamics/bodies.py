@@ -30,7 +30,7 @@ from numba import njit
 
 from uvms.dynamics import added_mass, damping, restoring
 from uvms.geometry.quaternion import rotation
-from uvms.geometry.so3 import hat_block
+from uvms.geometry.se3 import motion_cross
 from uvms.kinematics import dh as dh_chain
 
 # Columns of a row of the packed ``body`` array (one row per body, vehicle first), SI units.
@@ -115,29 +115,28 @@ def buffers(n_bodies: int, nv: int):
     A caller that evaluates the dynamics many times per step (the integrator's stages) allocates
     them once and passes them to :func:`bias_into`: per-stage code then allocates nothing.
     Rows: R_0b (3, 3), R_b (n + 1, 3, 3), p_b (n + 1, 3), J and J_dot (n + 1, 6, nv), zeta_r (nv),
-    a_c (nv), the joint axes (n, 6), ten 6-vectors, AJ (6, nv), a 6x6 and a (5, 6) scratch.
+    a_c (nv), the joint axes (n, 6), thirteen 6-vectors, AJ (6, nv), a 6x6 scratch, the composite
+    inertia (6, 6) and the joints' twists X_k and C_k X_k (2, n, 6) of :func:`bias_into`.
     """
     return (
         np.empty((3, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3)), np.empty((n_bodies, 6, nv)),
-        np.empty((n_bodies, 6, nv)), np.empty(nv), np.empty(nv), np.empty((n_bodies - 1, 6)), np.empty((10, 6)),
-        np.empty((6, nv)), np.empty((6, 6)), np.empty((5, 6)),
+        np.empty((n_bodies, 6, nv)), np.empty(nv), np.empty(nv), np.empty((n_bodies - 1, 6)), np.empty((13, 6)),
+        np.empty((6, nv)), np.empty((6, 6)), np.empty((6, 6)), np.empty((2, n_bodies - 1, 6)),
     )  # fmt: skip
 
 
 @njit(cache=True)
-def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes):
+def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes):
     """Shared first half: vehicle rotation, chain, Jacobians, zeta_r and the current term a_c (eq. 2.55')."""
     rotation(xi[3:7], R_0b)
     dh_chain.poses(dh, xi[7:], R_b, p_b, axes)
     dh_chain.body_jacobians(R_b, p_b, axes, J)
-    dh_chain.jacobian_derivatives(J, zeta[6:], Jd)
     for k in range(zeta.shape[0]):
         zeta_r[k] = zeta[k]
         a_c[k] = 0.0
-    vc = flow[0]
     vcb = np.empty(3)
+    _body_current(R_0b, flow[0], vcb)
     for r in range(3):
-        vcb[r] = R_0b[0, r] * vc[0] + R_0b[1, r] * vc[1] + R_0b[2, r] * vc[2]
         zeta_r[r] -= vcb[r]
     w = zeta[3:6]
     a_c[0] = w[1] * vcb[2] - w[2] * vcb[1]
@@ -175,10 +174,13 @@ def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
 
 @njit(cache=True)
 def _prepare(dh, xi, zeta, flow, buf):
-    """The shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms` into ``buf`` (:func:`buffers`)."""
-    R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7]
-    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, Jd, zeta_r, a_c, axes)
-    return R_0b, R_b, J, Jd, zeta_r, a_c
+    """The shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms` into ``buf`` (:func:`buffers`).
+
+    J_i0_dot is not among it: the per-step kernels need it only times a vector (:func:`_jdot_times`).
+    """
+    R_0b, R_b, p_b, J, zeta_r, a_c, axes = buf[0], buf[1], buf[2], buf[3], buf[5], buf[6], buf[7]
+    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes)
+    return R_0b, R_b, J, zeta_r, a_c
 
 
 @njit(cache=True)
@@ -240,32 +242,66 @@ def bias(
 
 @njit(cache=True)
 def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
-    """:func:`bias` with its scratch arrays ``buf`` from :func:`buffers` (overwritten)."""
-    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
+    """:func:`bias` with its scratch arrays ``buf`` from :func:`buffers` (overwritten).
+
+    Each body's wrench F_i and inertia I_i = M_A,i (+ M_RB,i) are taken in F_i, then moved to F_b's
+    coordinates, w_i = Ad^T F_i and I^b_i = Ad^T I_i Ad with Ad = Ad_{g_bi}^-1 (the vehicle columns
+    of J_i0, eq. 2.48). Joint k moves bodies i >= k and its column of J_i0 is Ad X_k, X_k = [o x z; z]
+    its unit twist in F_b (axis z through o), so with the suffix sums over the chain
+    (the composite-rigid-body recursion), C_k = sum_{i >= k} I^b_i and f_k = sum_{i >= k} w_i:
+        M = [[C_0, C_k X_k], [., X_j^T C_k X_k (j <= k)]],   b = [f_0; X_k^T f_k].
+    That is sum_i J_i0^T I_i J_i0 and sum_i J_i0^T F_i (eqs. 2.87, 2.100) in about half the
+    multiplications of forming each J^T I J.
+    """
+    R_0b, R_b, J, _, a_c = _prepare(dh, xi, zeta, flow, buf)
+    qd = zeta[6:]
     changing = _changing(flow)
-    M_out[:, :] = 0.0
-    b_out[:] = 0.0
-    vec, AJ, Mt, scratch = buf[8], buf[9], buf[10], buf[11]
-    Vr, acc, tmp, F, Vc, Fc, dd, W = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    vec, AJ, Mt, Csum, joint = buf[8], buf[9], buf[10], buf[11], buf[12]
+    X, CX = joint[0], joint[1]
+    axes = buf[7]
+    Vr, acc, a_rb, F, Vc, Fc, dd, W = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    V, fsum, delta = vec[9], vec[10], vec[12]
     up = vec[8, 0:3]
+    vcb = vec[11, 0:3]
+    _body_current(R_0b, flow[0], vcb)
+    n = J.shape[0] - 1
+    for k in range(n):
+        o, z = axes[k, 0:3], axes[k, 3:6]
+        X[k, 0] = o[1] * z[2] - o[2] * z[1]
+        X[k, 1] = o[2] * z[0] - o[0] * z[2]
+        X[k, 2] = o[0] * z[1] - o[1] * z[0]
+        X[k, 3:6] = z
+    Csum[:, :] = 0.0
+    fsum[:] = 0.0
     w_max = 0.0
-    for i in range(J.shape[0]):
+    for i in range(n, -1, -1):
         ncol = 6 + i
         Ji = J[i]
         Mi = MA[i]
         row = body[i]
         r_cg = row[R_CG]
-        # relative twist and relative-acceleration bias: J a_c + J_dot zeta_r
-        _matvec_J(Ji, zeta_r, ncol, Vr)
-        _matvec_J(Ji, a_c, ncol, acc)
-        _matvec_J(Jd[i], zeta_r, ncol, tmp)
+        # V = J zeta; relative to the water V_r = J zeta_r = V - [R_bi^T v_c; 0] (zeta - zeta_r is v_c in
+        # the vehicle's linear rows); the relative-acceleration bias J a_c + J_dot zeta_r, a_c linear too
+        # (J_dot zeta_r = J_dot zeta - Delta x W_0, Delta = J (zeta - zeta_r), see _jdot_times)
+        _matvec_J(Ji, zeta, ncol, V)
+        _jdot_times(Ji, qd, zeta, ncol, Fc, W, a_rb)
         for r in range(6):
-            acc[r] += tmp[r]
+            s = 0.0
+            for k in range(3):
+                s += Ji[r, k] * vcb[k]
+            delta[r] = s
+            Vr[r] = V[r] - s
+        motion_cross(delta, W, acc)
+        for r in range(6):
+            a = a_rb[r] - acc[r]
+            for k in range(3):
+                a += Ji[r, k] * a_c[k]
+            acc[r] = a
         _matvec6(Mi, acc, F)
-        _matvec6(Mi, Vr, tmp)
-        added_mass.coriolis_force(tmp, Vr, acc)
+        _matvec6(Mi, Vr, acc)
+        added_mass.coriolis_force(acc, Vr, Fc)
         for r in range(6):
-            F[r] += acc[r]
+            F[r] += Fc[r]
         # damping at CG
         damping.cg_twist(Vr, r_cg, Vc)
         damping.diagonal(row[DAMPING_LINEAR], row[DAMPING_QUADRATIC], Vc, dd)
@@ -283,15 +319,99 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
             for r in range(6):
                 F[r] -= W[r]
         if rigid:
-            _rigid_body_force(Ji, Jd[i], MRB[i], zeta, ncol, scratch, F)
+            # M_RB,i J_dot zeta + V x* (M_RB,i V) (eq. 2.80 without the zeta_dot part)
+            _matvec6(MRB[i], a_rb, acc)
+            for r in range(6):
+                F[r] += acc[r]
+            _matvec6(MRB[i], V, acc)
+            added_mass.coriolis_force(acc, V, Fc)
+            for r in range(6):
+                F[r] += Fc[r]
             for r in range(6):
                 for c in range(6):
                     Mt[r, c] = Mi[r, c] + MRB[i, r, c]
         else:
             Mt[:, :] = Mi
-        _add_JtX(Ji, F, ncol, b_out)
-        _add_JtAJ(Ji, Mt, ncol, AJ, M_out)
+        _add_JtX(Ji, F, 6, fsum)
+        _add_congruence(Ji, Mt, AJ, Csum)
+        if i > 0:
+            _matvec6(Csum, X[i - 1], CX[i - 1])
+            s = 0.0
+            for r in range(6):
+                s += X[i - 1, r] * fsum[r]
+            b_out[5 + i] = s
+    for r in range(6):
+        b_out[r] = fsum[r]
+        for c in range(6):
+            M_out[r, c] = Csum[r, c]
+    for k in range(n):
+        for r in range(6):
+            M_out[r, 6 + k] = CX[k, r]
+            M_out[6 + k, r] = CX[k, r]
+        for j in range(k + 1):
+            s = 0.0
+            for r in range(6):
+                s += X[j, r] * CX[k, r]
+            M_out[6 + j, 6 + k] = s
+            M_out[6 + k, 6 + j] = s
     return w_max
+
+
+@njit(cache=True)
+def _body_current(R_0b: np.ndarray, vc: np.ndarray, out: np.ndarray) -> None:
+    """R_0b^T v_c: the current's velocity in F_b's axes."""
+    for r in range(3):
+        out[r] = R_0b[0, r] * vc[0] + R_0b[1, r] * vc[1] + R_0b[2, r] * vc[2]
+
+
+@njit(cache=True)
+def _add_congruence(J: np.ndarray, A: np.ndarray, AJ: np.ndarray, out: np.ndarray) -> None:
+    """Add Ad^T A Ad to out (6, 6) for a symmetric A (6, 6), Ad = J[:, :6] = Ad_{g_bi}^-1 (lower left block 0)."""
+    for r in range(6):
+        for c in range(6):
+            s = 0.0
+            for k in range(3 if c < 3 else 6):
+                s += A[r, k] * J[k, c]
+            AJ[r, c] = s
+    for a in range(6):
+        for c in range(a, 6):
+            s = 0.0
+            for k in range(3 if a < 3 else 6):
+                s += J[k, a] * AJ[k, c]
+            out[a, c] += s
+            if c != a:
+                out[c, a] += s
+
+
+@njit(cache=True)
+def _jdot_times(
+    J: np.ndarray, qd: np.ndarray, x: np.ndarray, ncol: int, P: np.ndarray, W: np.ndarray, out: np.ndarray
+) -> None:
+    """J_i0_dot x into out (6,) for one body's Jacobian J (6, 6 + n) along the joint rates q_dot; P (6,) scratch.
+
+    Column c of J_i0_dot is col_c x W_c, W_c = sum_{j > c} q_dot_j col_j over the joint columns
+    (``dh.jacobian_derivatives``), so J_i0_dot x = sum_j q_dot_j (P_j x col_j) with the partial
+    product P_j = sum_{c < j} x_c col_c: one pass over the columns, without forming J_i0_dot.
+    Also writes W (6,) = W_0 = sum_j q_dot_j col_j, the joints' share of the body's twist: the six
+    vehicle columns of J_i0_dot are col_c x W_0.
+    """
+    for r in range(6):
+        P[r] = 0.0
+        W[r] = 0.0
+        out[r] = 0.0
+    for c in range(ncol):
+        if c >= 6:
+            w = qd[c - 6]
+            for r in range(6):
+                W[r] += w * J[r, c]
+            out[0] += w * (P[4] * J[2, c] - P[5] * J[1, c] + P[1] * J[5, c] - P[2] * J[4, c])
+            out[1] += w * (P[5] * J[0, c] - P[3] * J[2, c] + P[2] * J[3, c] - P[0] * J[5, c])
+            out[2] += w * (P[3] * J[1, c] - P[4] * J[0, c] + P[0] * J[4, c] - P[1] * J[3, c])
+            out[3] += w * (P[4] * J[5, c] - P[5] * J[4, c])
+            out[4] += w * (P[5] * J[3, c] - P[3] * J[5, c])
+            out[5] += w * (P[3] * J[4, c] - P[4] * J[3, c])
+        for r in range(6):
+            P[r] += x[c] * J[r, c]
 
 
 @njit(cache=True)
@@ -319,8 +439,9 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
     gives (its composite form, written per body in the body frames). The tests hold every row
     to pinocchio's matrices and :func:`terms` times the vectors.
     Per body i (ncol = 6 + i columns) each product is J^T (A (J x)): about 12 ncol + 36
-    multiplications, where forming J^T A J takes 6 ncol (6 + ncol): the SMC's terms cost 18 us
-    instead of the 57 us of the matrices and pinocchio's M_RB and C_RB (measured on two cores).
+    multiplications, where forming J^T A J takes 6 ncol (6 + ncol); B_i and C_A,i enter as products
+    with vectors too. The SMC's terms cost 7.4 us in a compiled loop (9.1 us with B_i and C_A,i
+    formed, 57 us as matrices with pinocchio's M_RB and C_RB; measured on two cores).
 
     Args:
         dh: the chain rows (module docstring, as every argument here).
@@ -336,21 +457,22 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
         out: output (5, nv).
     """
     buf = buffers(dh.shape[0] + 1, zeta.shape[0])
-    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
+    R_0b, R_b, J, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
+    qd = zeta[6:]
     changing = _changing(flow)
     nv = zeta.shape[0]
     out[:, :] = 0.0
     c = np.empty(nv)  # the current's part of zeta: H_m v_c = zeta - zeta_r
     for k in range(nv):
         c[k] = zeta[k] - zeta_r[k]
-    vec = np.empty((16, 6))
+    vec = np.empty((18, 6))
     V, Vr, p, pr, Ju, Ja, Jc, Jac = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
-    Jdu, Jdc, y, Vc, dd, W, tmp = vec[8], vec[9], vec[10], vec[11], vec[12], vec[13], vec[14]
-    up = vec[15, 0:3]
-    X, B, Ci = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    Jdu, Jdc, y, Vc, dd, W, tmp, t1 = vec[8], vec[9], vec[10], vec[11], vec[12], vec[13], vec[14], vec[15]
+    t2 = vec[16]
+    up = vec[17, 0:3]
     for i in range(J.shape[0]):
         ncol = 6 + i
-        Ji, Jdi, Mi, Ri, row = J[i], Jd[i], MA[i], MRB[i], body[i]
+        Ji, Mi, Ri, row = J[i], MA[i], MRB[i], body[i]
         r_cg = row[R_CG]
         _matvec_J(Ji, zeta, ncol, V)
         _matvec_J(Ji, zeta_r, ncol, Vr)
@@ -358,8 +480,8 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
         _matvec_J(Ji, a, ncol, Ja)
         _matvec_J(Ji, c, ncol, Jc)
         _matvec_J(Ji, a_c, ncol, Jac)
-        _matvec_J(Jdi, u, ncol, Jdu)
-        _matvec_J(Jdi, c, ncol, Jdc)
+        _jdot_times(Ji, qd, u, ncol, tmp, t1, Jdu)
+        _jdot_times(Ji, qd, c, ncol, tmp, t1, Jdc)
         # M a: (M_RB,i + M_A,i) J a (eqs. 2.87, 2.100)
         for r in range(6):
             s = 0.0
@@ -367,26 +489,29 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
                 s += (Ri[r, k] + Mi[r, k]) * Ja[k]
             y[r] = s
         _add_JtX(Ji, y, ncol, out[0])
-        # C u: M_RB,i J_dot u + B_i(V) J u (eq. 2.88, B_i as above) and M_A,i J_dot u + C_A,i(V_r) J u (terms)
+        # C u: M_RB,i J_dot u + B_i(V) J u (eq. 2.88) and M_A,i J_dot u + C_A,i(V_r) J u (``terms``), as
+        # vectors: with x* = -(V x)^T, B_i w = ((M_RB,i V)-bar w + M_RB,i (V x w) + V x* (M_RB,i w)) / 2, and
+        # (p)-bar w = ``coriolis_force(p, w)`` (the Kirchhoff matrix depends on the momentum only), as is
+        # V x* f = ``coriolis_force(f, V)``; forming B_i and C_A,i took 6^3 multiplications each
         _matvec6(Ri, V, p)
         _matvec6(Mi, Vr, pr)
-        X[:, :] = 0.0
-        hat_block(X, 0, 0, V[3], V[4], V[5])
-        hat_block(X, 0, 3, V[0], V[1], V[2])
-        hat_block(X, 3, 3, V[3], V[4], V[5])
-        added_mass.coriolis_matrix(p, B)
-        added_mass.coriolis_matrix(pr, Ci)
-        for r in range(6):
-            for col in range(6):
-                s = 0.0
-                for k in range(6):
-                    s += Ri[r, k] * X[k, col] - X[k, r] * Ri[k, col]
-                B[r, col] = 0.5 * (B[r, col] + s)
         for r in range(6):
             s = 0.0
             for k in range(6):
-                s += (Ri[r, k] + Mi[r, k]) * Jdu[k] + (B[r, k] + Ci[r, k]) * Ju[k]
+                s += (Ri[r, k] + Mi[r, k]) * Jdu[k]
             y[r] = s
+        added_mass.coriolis_force(p, Ju, t1)
+        for r in range(6):
+            y[r] += 0.5 * t1[r]
+        motion_cross(V, Ju, tmp)
+        _matvec6(Ri, tmp, t1)
+        for r in range(6):
+            y[r] += 0.5 * t1[r]
+        _matvec6(Ri, Ju, tmp)
+        added_mass.coriolis_force(tmp, V, t1)
+        added_mass.coriolis_force(pr, Ju, t2)
+        for r in range(6):
+            y[r] += 0.5 * t1[r] + t2[r]
         _add_JtX(Ji, y, ncol, out[1])
         # D u: Ad^-T diag(d(V_c,r)) Ad^-1 J u at CG (eq. 2.122)
         damping.cg_twist(Vr, r_cg, Vc)
@@ -403,43 +528,18 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
             W[k] = -W[k]
         _add_JtX(Ji, W, ncol, out[3])
         # Xi = M_A a_c - C_A H_m v_c (- D H_m v_c above) + N_FK (eq. 2.129, ``terms``)
+        added_mass.coriolis_force(pr, Jc, t1)
         for r in range(6):
             s = 0.0
             for k in range(6):
-                s += Mi[r, k] * (Jac[k] - Jdc[k]) - Ci[r, k] * Jc[k]
-            y[r] = s
+                s += Mi[r, k] * (Jac[k] - Jdc[k])
+            y[r] = s - t1[r]
         _add_JtX(Ji, y, ncol, out[4])
         if changing:
             _froude_krylov(R_0b, R_b[i], row, env, flow[2], tmp, W)
             for k in range(6):
                 W[k] = -W[k]
             _add_JtX(Ji, W, ncol, out[4])
-
-
-@njit(cache=True)
-def _rigid_body_force(
-    Ji: np.ndarray,
-    Jdi: np.ndarray,
-    Mi: np.ndarray,
-    zeta: np.ndarray,
-    ncol: int,
-    scratch: np.ndarray,
-    F: np.ndarray,
-) -> None:
-    """Add M_RB,i J_dot zeta + V x* (M_RB,i V), V = J zeta (eq. 2.80 without the zeta_dot part) to F."""
-    V = scratch[0]
-    acc = scratch[1]
-    p = scratch[2]
-    out = scratch[3]
-    _matvec_J(Ji, zeta, ncol, V)
-    _matvec_J(Jdi, zeta, ncol, acc)
-    _matvec6(Mi, acc, out)
-    for r in range(6):
-        F[r] += out[r]
-    _matvec6(Mi, V, p)
-    added_mass.coriolis_force(p, V, out)
-    for r in range(6):
-        F[r] += out[r]
 
 
 @njit(cache=True)
@@ -466,7 +566,10 @@ def terms(
     With these, C_A zeta + D zeta + Xi equals the added-mass, damping and current part of
     :func:`bias`, whatever the split.
     """
-    R_0b, R_b, J, Jd, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buffers(dh.shape[0] + 1, zeta.shape[0]))
+    buf = buffers(dh.shape[0] + 1, zeta.shape[0])
+    R_0b, R_b, J, zeta_r, a_c = _prepare(dh, xi, zeta, flow, buf)
+    Jd = buf[4]
+    dh_chain.jacobian_derivatives(J, zeta[6:], Jd)
     changing = _changing(flow)
     M_A_out[:, :] = 0.0
     C_A_out[:, :] = 0.0
