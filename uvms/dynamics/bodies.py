@@ -282,9 +282,8 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
         r_cg = row[R_CG]
         # V = J zeta; relative to the water V_r = J zeta_r = V - [R_bi^T v_c; 0] (zeta - zeta_r is v_c in
         # the vehicle's linear rows); the relative-acceleration bias J a_c + J_dot zeta_r, a_c linear too
-        # (J_dot zeta_r = J_dot zeta - Delta x W_0, Delta = J (zeta - zeta_r), see _jdot_times)
-        _matvec_J(Ji, zeta, ncol, V)
-        _jdot_times(Ji, qd, zeta, ncol, Fc, W, a_rb)
+        # (J_dot zeta_r = J_dot zeta - Delta x W_0, Delta = J (zeta - zeta_r); _jdot_times leaves J zeta in V)
+        _jdot_times(Ji, qd, zeta, ncol, V, W, a_rb)
         for r in range(6):
             s = 0.0
             for k in range(3):
@@ -332,14 +331,20 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
                     Mt[r, c] = Mi[r, c] + MRB[i, r, c]
         else:
             Mt[:, :] = Mi
+        if i == 0:
+            # J_b0 = [I, 0]: the same sums as below (their products with 1 and 0 are exact)
+            for r in range(6):
+                fsum[r] += F[r]
+                for c in range(6):
+                    Csum[r, c] += Mt[r, c]
+            continue
         _add_JtX(Ji, F, 6, fsum)
         _add_congruence(Ji, Mt, AJ, Csum)
-        if i > 0:
-            _matvec6(Csum, X[i - 1], CX[i - 1])
-            s = 0.0
-            for r in range(6):
-                s += X[i - 1, r] * fsum[r]
-            b_out[5 + i] = s
+        _matvec6(Csum, X[i - 1], CX[i - 1])
+        s = 0.0
+        for r in range(6):
+            s += X[i - 1, r] * fsum[r]
+        b_out[5 + i] = s
     for r in range(6):
         b_out[r] = fsum[r]
         for c in range(6):
@@ -387,13 +392,14 @@ def _add_congruence(J: np.ndarray, A: np.ndarray, AJ: np.ndarray, out: np.ndarra
 def _jdot_times(
     J: np.ndarray, qd: np.ndarray, x: np.ndarray, ncol: int, P: np.ndarray, W: np.ndarray, out: np.ndarray
 ) -> None:
-    """J_i0_dot x into out (6,) for one body's Jacobian J (6, 6 + n) along the joint rates q_dot; P (6,) scratch.
+    """J_i0_dot x into out (6,) for one body's Jacobian J (6, 6 + n) along the joint rates q_dot, and J x into P (6,).
 
     Column c of J_i0_dot is col_c x W_c, W_c = sum_{j > c} q_dot_j col_j over the joint columns
     (``dh.jacobian_derivatives``), so J_i0_dot x = sum_j q_dot_j (P_j x col_j) with the partial
-    product P_j = sum_{c < j} x_c col_c: one pass over the columns, without forming J_i0_dot.
-    Also writes W (6,) = W_0 = sum_j q_dot_j col_j, the joints' share of the body's twist: the six
-    vehicle columns of J_i0_dot are col_c x W_0.
+    product P_j = sum_{c < j} x_c col_c: one pass over the columns, without forming J_i0_dot, which
+    leaves P = J x (summed in :func:`_matvec_J`'s order). Also writes W (6,) = W_0 =
+    sum_j q_dot_j col_j, the joints' share of the body's twist: the six vehicle columns of
+    J_i0_dot are col_c x W_0.
     """
     for r in range(6):
         P[r] = 0.0
@@ -476,12 +482,10 @@ def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
         r_cg = row[R_CG]
         _matvec_J(Ji, zeta, ncol, V)
         _matvec_J(Ji, zeta_r, ncol, Vr)
-        _matvec_J(Ji, u, ncol, Ju)
         _matvec_J(Ji, a, ncol, Ja)
-        _matvec_J(Ji, c, ncol, Jc)
         _matvec_J(Ji, a_c, ncol, Jac)
-        _jdot_times(Ji, qd, u, ncol, tmp, t1, Jdu)
-        _jdot_times(Ji, qd, c, ncol, tmp, t1, Jdc)
+        _jdot_times(Ji, qd, u, ncol, Ju, t1, Jdu)
+        _jdot_times(Ji, qd, c, ncol, Jc, t1, Jdc)
         # M a: (M_RB,i + M_A,i) J a (eqs. 2.87, 2.100)
         for r in range(6):
             s = 0.0
