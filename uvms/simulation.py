@@ -384,7 +384,7 @@ class Simulation:
         kc = cfg.kinematic
         dt = cfg.dt
         g_be_d = st.poses.g_be_d
-        R_0b_d = rotation_matrix(st.xi_d[3:7])
+        R_0b_d = rotation_matrix(st.xi_d[3:7]) if frame == "world" else None
         V_in, clipped = tool_twist(
             np.zeros(6) if ee_twist is None else ee_twist, frame, R_0b_d, g_be_d[0:3, 0:3],
             (kc.max_ee_speed, kc.max_ee_rate),

@@ -154,7 +154,7 @@ class SimulationBatch:
         limits = (kc.max_ee_speed, kc.max_ee_rate)
         V_in = np.empty((N, 6))
         for k in range(N):  # Simulation.step's own check, frame and clip (the frame's error from row 0)
-            R_0b_d = rotation_matrix(old["xi_d"][k, 3:7])
+            R_0b_d = rotation_matrix(old["xi_d"][k, 3:7]) if frame == "world" else None
             V_in[k] = tool_twist(raw[k], frame, R_0b_d, old["poses"][k, 2, 0:3, 0:3], limits)[0]
         moving = V_in.any(axis=1)
         tripped = np.array([bool(t) for t in self._trip])
@@ -169,14 +169,13 @@ class SimulationBatch:
         # the water of each UVMS: a function of its period index alone (one setting, one seed)
         uniform = np.empty((N, 2, 3))
         water = sim._water
-        done: dict[int, tuple[WaterState, np.ndarray]] = {}
-        for k in np.flatnonzero(active).tolist():
-            p = int(old["water_period"][k])
-            if p not in done:
-                done[p] = water.advance(WaterState(p, old["water_values"][k]))
-            after, uniform[k] = done[p]
-            new["water_period"][k] = after.period
-            new["water_values"][k] = after.values
+        flying = np.flatnonzero(active)
+        periods = old["water_period"][flying]
+        for p in np.unique(periods).tolist():
+            rows = flying[periods == p]
+            after, uniform[rows] = water.advance(WaterState(p, old["water_values"][rows[0]]))
+            new["water_period"][rows] = after.period
+            new["water_values"][rows] = after.values
         cases = np.empty((N, 5), dtype=np.int64)
         checks = np.empty((N, closed_loop.N_CHECKS))
         task_scale, status, check = np.empty(N), np.zeros(N, dtype=np.int64), np.full(N, -1, dtype=np.int64)
@@ -216,8 +215,9 @@ class SimulationBatch:
         for k in np.flatnonzero(active).tolist():
             self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
-        for key, v in new.items():
-            v[~active] = old[key][~active]
+        if not active.all():
+            for key, v in new.items():
+                v[~active] = old[key][~active]
         self._a = new
         for k in np.flatnonzero(rare & ~blown).tolist():
             sim.restore(self.state(k))

@@ -17,13 +17,15 @@ FRAMES = ("tool", "vehicle", "world")
 
 
 def tool_twist(
-    twist: Any, frame: str, R_0b: np.ndarray, R_be: np.ndarray, limits: tuple[float, float]
+    twist: Any, frame: str, R_0b: np.ndarray | None, R_be: np.ndarray, limits: tuple[float, float]
 ) -> tuple[np.ndarray, bool]:
     """Validate a pilot twist and express it as the end effector's body twist V_0e (tool frame).
 
     ``frame`` says which axes the twist's linear and angular parts are written in: "tool" (F_e,
     the thesis' body twist), "vehicle" (F_b) or "world" (F_0). In every frame the linear part is
     the velocity of the end-effector origin. Each part is then clipped to its norm limit.
+    R_0b (3, 3) is read for "world" only (None will do for the others); R_be (3, 3) for "vehicle"
+    and "world".
 
     Returns:
         (V_0e (6,), whether it was clipped).
@@ -45,7 +47,7 @@ def tool_twist(
     if not (math.isfinite(n_v) and math.isfinite(n_w)):
         raise CommandError(f"expected finite numbers, got {V.tolist()}", loc=("twist",))
     if frame != "tool":
-        R = R_be if frame == "vehicle" else R_0b @ R_be
+        R = R_be if frame == "vehicle" else np.asarray(R_0b) @ R_be
         V = np.concatenate([R.T @ V[0:3], R.T @ V[3:6]])
     clipped = n_v > limits[0] or n_w > limits[1]
     if n_v > limits[0]:
