@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import uvms
+from uvms.control import redundancy
 from uvms.control.config import ControlConfig
 from uvms.control.redundancy import joint_limit_gradient
 from uvms.control.reference import integrate_reference
@@ -410,3 +411,15 @@ def test_reconfigure_takes_effect_on_the_next_step(model, base):
     assert tel.command_clipped and np.linalg.norm(tel.command[0:3]) == pytest.approx(0.01)
     sim.reconfigure(config(base, kinematic_only=True, vehicle={"wi_radius": 0.2}))
     assert sim.workspace.wi_radius == 0.2
+
+
+def test_the_cholesky_threshold_is_the_smallest_eigenvalues():
+    """``redundancy.spd_at_least`` (the loop's fast test before any eigenvalue) says what eigvalsh says."""
+    rng = np.random.default_rng(11)
+    for k in (2, 6):
+        for _ in range(300):
+            A = rng.normal(size=(k, k + 3))
+            A = A @ A.T * rng.uniform(1e-4, 10.0)
+            lam = np.linalg.eigvalsh(A)[0]
+            for t in (lam * (1 - 1e-9), lam * (1 + 1e-9), 0.5 * lam, 2.0 * lam, -1.0):
+                assert redundancy.spd_at_least(A, t) == (lam > t), (k, lam, t)

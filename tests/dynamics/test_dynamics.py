@@ -187,3 +187,26 @@ def test_added_mass_matrix_matches_thesis_sum(model, states, data):
         naive = ts.terms(model, xi, zeta, vc)
         T = total.dynamics_terms(model, data, xi, zeta, vc)
         assert rel(T.M - naive["M_RB"], naive["M_A"]) < 1e-10
+
+
+def test_the_jacobian_rate_pass_is_the_formed_jacobian_rate(model, states):
+    """``bodies._jdot_times``: J_i0_dot x without forming J_i0_dot, and J x, against ``dh.jacobian_derivatives``.
+
+    J x must be :func:`bodies._matvec_J`'s to the bit (the plant takes it from this pass), J_dot x
+    and W_0 (the joints' share of the body twist) the formed derivative's to rounding.
+    """
+    n, nv = model.n_joints, model.nv
+    J, Jd = np.empty((n + 1, 6, nv)), np.empty((n + 1, 6, nv))
+    P, W, out, Jx = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    rng = np.random.default_rng(5)
+    for xi, zeta, _, _ in states[:20]:
+        kinematics.dh.jacobians(model.chain, xi[7:], J)
+        kinematics.dh.jacobian_derivatives(J, zeta[6:], Jd)
+        x = rng.normal(size=nv)
+        for i in range(n + 1):
+            ncol = 6 + i
+            bodies._jdot_times(J[i], zeta[6:], x, ncol, P, W, out)
+            bodies._matvec_J(J[i], x, ncol, Jx)
+            assert np.array_equal(P, Jx)
+            assert np.abs(out - Jd[i] @ x).max() <= 1e-12 * max(1.0, np.abs(Jd[i]).max() * np.abs(x).max())
+            assert np.allclose(W, J[i][:, 6:] @ zeta[6:], rtol=0, atol=1e-13)
