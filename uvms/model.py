@@ -24,13 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from uvms.dynamics import bodies as body_columns
-from uvms.dynamics import rigid
 from uvms.dynamics.added_mass import at_origin
 from uvms.errors import ModelError
-from uvms.geometry.quaternion import xi_to_pin
 from uvms.kinematics.dh import chain_from_dh, row_parts
 from uvms.params import ModelParams, parse_params, read_toml
 from uvms.urdf import export_model, parse_urdf_model
@@ -66,10 +63,10 @@ class Data:
     """Scratch buffers of one thread of computation (pinocchio ``Data`` plus numpy work arrays).
 
     Made by :meth:`Model.create_data`; every function that takes one writes into it, so two
-    threads never share one.
+    threads never share one. ``pin_data`` is made at its first use (the loop's period uses none).
     """
 
-    pin_data: Any
+    model: Model
     q_pin: np.ndarray
     M_A: np.ndarray
     b: np.ndarray
@@ -77,11 +74,17 @@ class Data:
     terms: tuple[np.ndarray, ...]
 
     @classmethod
-    def sized(cls, pin_data: Any, nq: int, nv: int) -> Data:
-        """Buffers for a model of nq configuration and nv velocity coordinates (7 + n, 6 + n)."""
+    def sized(cls, model: Model) -> Data:
+        """Buffers for the model's nq configuration and nv velocity coordinates (7 + n, 6 + n)."""
+        nq, nv = model.nq, model.nv
         square = (nv, nv)
         terms = (np.zeros(square), np.zeros(square), np.zeros(square), np.zeros(nv), np.zeros(nv))
-        return cls(pin_data, np.zeros(nq), np.zeros(square), np.zeros(nv), np.zeros(nv), terms)
+        return cls(model, np.zeros(nq), np.zeros(square), np.zeros(nv), np.zeros(nv), terms)
+
+    @cached_property
+    def pin_data(self) -> Any:
+        """The pinocchio ``Data`` of the model's pinocchio model."""
+        return self.model.pin_model.createData()
 
 
 STIFFNESS_SAMPLES = 64  # joint configurations the stiffness bounds are sampled at
@@ -107,9 +110,12 @@ class Model:
         joint_names: the joints' names (``joint1`` ... for a DH file, the URDF's otherwise).
         body_array: the bodies packed for the kernels, (n + 1, 20), columns named in
             ``uvms.dynamics.bodies`` (``MASS`` ... ``DAMPING_QUADRATIC``).
-        added_mass_origin, rigid_inertia_origin: M_A,i and M_RB,i at each body frame origin, (n + 1, 6, 6).
+        added_mass_origin, rigid_inertia_origin: M_A,i and M_RB,i at each body frame origin, (n + 1, 6, 6);
+            inertia_origin their sum.
         env: [g, rho].
-        pin_model: pinocchio model (gravity zero: restoring forces are computed per body).
+        pin_model: pinocchio model (gravity zero: restoring forces are computed per body), built
+            at its first use (the loop's kernels need none: a process that only runs the loop
+            never loads pinocchio).
         frame_ids: pinocchio frame ids of F_b, F_1..F_n; ee_frame_id: that of F_e = F_n.
         stiffness: (lambda_lin, lambda_quad) bounds for the integrator's substeps [1/s], computed
             at first use (it runs the body terms' kernel: a process that only shows the model,
@@ -143,7 +149,6 @@ class Model:
             raise ModelError("arm: the model has neither a DH table nor a URDF chain")
         self.joint_names = params.joint_names or tuple(f"joint{i + 1}" for i in range(self.n_joints))
         self._build_arrays()
-        self._build_pinocchio()
         self._frozen = True
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -172,18 +177,38 @@ class Model:
             M_cg[0:3, 0:3] = b.mass * np.eye(3)
             M_cg[3:6, 3:6] = b.inertia_cg
             self.rigid_inertia_origin[i] = at_origin(M_cg, b.r_cg)
+        self.inertia_origin = self.added_mass_origin + self.rigid_inertia_origin
         self.env = np.array([self.gravity, self.water_density])
-        for arr in (self.dh, self.chain, self.body_array, self.added_mass_origin, self.rigid_inertia_origin, self.env):
+        arrays = (self.dh, self.chain, self.body_array, self.added_mass_origin, self.rigid_inertia_origin)
+        for arr in (*arrays, self.inertia_origin, self.env):
             if arr is not None:
                 arr.flags.writeable = False
 
-    def _build_pinocchio(self) -> None:
+    @property
+    def pin_model(self) -> Any:
+        """The pinocchio model (:meth:`_pinocchio`)."""
+        return self._pinocchio[0]
+
+    @property
+    def frame_ids(self) -> tuple[int, ...]:
+        """Pinocchio frame ids of F_b, F_1..F_n."""
+        return self._pinocchio[1]
+
+    @property
+    def ee_frame_id(self) -> int:
+        """Pinocchio frame id of F_e = F_n."""
+        return self._pinocchio[1][-1]
+
+    @cached_property
+    def _pinocchio(self) -> tuple[Any, tuple[int, ...]]:
         """Free-flyer root at F_b and n revolute joints from the chain rows, bodies with CG inertias.
 
         Joint i sits at T_post,i-1 T_pre,i in joint i-1's frame (F_b for i = 1) and turns about its
         axis; body i and frame F_i are T_post,i from it (``uvms.kinematics.dh``: for a DH row the
         joint turns F_{i-1} about its z axis and T_post is the fixed part of A_i).
         """
+        import pinocchio as pin
+
         m = pin.Model()
         m.name = self.name
         m.gravity = pin.Motion.Zero()
@@ -213,9 +238,7 @@ class Model:
             m.appendBodyToJoint(jid, pin.Inertia(b.mass, b.r_cg, b.inertia_cg), fixed)
             frame_ids.append(m.addFrame(pin.Frame(f"F_{i + 1}", jid, fixed, pin.FrameType.OP_FRAME)))
             placement = fixed
-        self.pin_model = m
-        self.frame_ids = tuple(frame_ids)
-        self.ee_frame_id = frame_ids[-1]
+        return m, tuple(frame_ids)
 
     @cached_property
     def urdf(self) -> str:
@@ -241,7 +264,6 @@ class Model:
         # start, and for the reference model the bound is the same to 1e-15 either way
         Q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (STIFFNESS_SAMPLES, self.n_joints))
         xi = self.xi0.copy()
-        data = self.create_data()
         bounds = []
         for column in (body_columns.DAMPING_LINEAR, body_columns.DAMPING_QUADRATIC_ANGULAR):
             only = self.body_array.copy()
@@ -251,7 +273,7 @@ class Model:
             worst = 0.0
             for q in (self.xi0[7:], *Q):
                 xi[7:] = q
-                M, D = _mass_and_unit_damping(self, data, only, xi)
+                M, D = _mass_and_unit_damping(self, only, xi)
                 worst = max(worst, float(np.abs(np.linalg.eigvals(np.linalg.solve(M, D))).max()))
             bounds.append(1.1 * worst)
         return bounds[0], bounds[1]
@@ -262,15 +284,13 @@ class Model:
 
     def create_data(self) -> Data:
         """New scratch buffers for one thread of computation."""
-        return Data.sized(self.pin_model.createData(), self.nq, self.nv)
+        return Data.sized(self)
 
     def __repr__(self) -> str:
         return f"Model({self.name!r}, source={self.source!r})"
 
 
-def _mass_and_unit_damping(
-    model: Model, data: Data, body_array: np.ndarray, xi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _mass_and_unit_damping(model: Model, body_array: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """M and D of eq. 2.122 at rest with the damping coefficients of ``body_array`` and |V| = 1."""
     unit = body_array.copy()
     unit[:, body_columns.DAMPING_LINEAR] += unit[:, body_columns.DAMPING_QUADRATIC]
@@ -278,9 +298,9 @@ def _mass_and_unit_damping(
     unit.flags.writeable = False  # as the model's own body_array: one compiled signature of bodies.terms
     nv = model.nv
     out = [np.empty((nv, nv)), np.empty((nv, nv)), np.empty((nv, nv)), np.empty(nv), np.empty(nv)]
-    body_columns.terms(model.chain, unit, model.added_mass_origin, model.env, xi, np.zeros(nv), np.zeros((3, 3)), *out)
-    M = rigid.mass_matrix(model, data, xi_to_pin(xi, np.empty(model.nq))) + out[0]
-    return M, out[2]
+    # with each body's whole inertia as its added mass, the first term is M = M_RB + M_A (``total.mass_matrix``)
+    body_columns.terms(model.chain, unit, model.inertia_origin, model.env, xi, np.zeros(nv), np.zeros((3, 3)), *out)
+    return out[0], out[2]
 
 
 def load_model(path: str | Path | None = None) -> Model:

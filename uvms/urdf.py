@@ -43,7 +43,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pinocchio as pin
 
 from uvms.errors import ModelError
 from uvms.geometry import so3
@@ -52,6 +51,8 @@ from uvms.kinematics.dh import chain_row, row_parts
 from uvms.params import BodyParams, Fields, ModelParams, common_tables
 
 if TYPE_CHECKING:
+    import pinocchio as pin
+
     from uvms.model import Model
 
 TOP_KEYS = {"name", "robot", "simulation", "initial_state", "current", "link", "thruster", "control"}
@@ -404,6 +405,8 @@ def _transform(origin: ET.Element | None, loc: tuple[str, ...]) -> np.ndarray:
 
 def _inertia(link: ET.Element) -> pin.Inertia:
     """The link's ``<inertial>`` as a pinocchio inertia about the link frame's origin (zero when absent)."""
+    import pinocchio as pin  # parsing a URDF only: a process that runs the loop does not load it
+
     loc = ("link", link.get("name", "?"), "inertial")
     inertial = link.find("inertial")
     if inertial is None:
@@ -542,6 +545,8 @@ def _body_frames(tree: _Tree, blocks: _Table, urdf: Path) -> list[str]:
 
 def _body(tree: _Tree, k: int, frame: str, block: _Table, hull: np.ndarray | None) -> BodyParams:
     """Body k: the group's inertials merged in the frame of ``frame``, its hydrodynamics from ``block``."""
+    import pinocchio as pin
+
     group = tree.groups[k]
     to_frame = pin.SE3(np.linalg.inv(group[frame]))
     inertia = pin.Inertia.Zero()

@@ -16,6 +16,8 @@ from test_server_helpers import Served, served
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
+from server.bench import _server_tree
+
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
@@ -91,6 +93,11 @@ def test_the_servers_process_runs_no_kernel_and_no_pinocchio(server: Served) -> 
     mapped = _libraries(server.proc.pid)
     assert not [lib for lib in mapped if "llvmlite" in lib or "/numba/" in lib or "pinocchio" in lib], mapped
     assert any("/numpy/" in lib for lib in mapped)  # the test sees the libraries it looks for
+    # nor does the loop process map pinocchio: its period, settings and hard stops need none
+    (loop,) = [pid for pid, role in _server_tree(server.proc.pid).items() if role == "loop process"]
+    in_loop = _libraries(loop)
+    assert any("llvmlite" in lib for lib in in_loop), in_loop  # it runs the kernels
+    assert not [lib for lib in in_loop if "pinocchio" in lib], in_loop
 
 
 def test_serve_stops_cleanly_on_interrupt(server: Served) -> None:

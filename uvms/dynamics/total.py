@@ -3,8 +3,9 @@
     M(xi) zeta_dot + C(xi, zeta, zeta_r) zeta + D(xi, zeta_r) zeta + N(xi) + Xi(xi, zeta, zeta_r) = tau
 
 with M = M_RB + M_A, C = C_RB(zeta) + C_A(zeta_r). The rigid-body part comes from pinocchio
-(CRBA, RNEA, Coriolis matrix); added mass, damping, restoring forces and the current come from
-the compiled per-body pass of ``uvms.dynamics.bodies``. Shapes, n = ``model.n_joints``: xi
+(CRBA, RNEA, Coriolis matrix; imported on first use), except in :func:`mass_matrix`; added mass,
+damping, restoring forces and the current come from the compiled per-body pass of
+``uvms.dynamics.bodies``. Shapes, n = ``model.n_joints``: xi
 (7 + n,), zeta (6 + n,), tau (6 + n,), current v_c (3,) in F_0 [m/s] (constant, as eqs. 2.51-2.59
 assume), or a flow (3, 3) [v_c, c_dot, a_f] in F_0 [m/s, m/s^2] for water that changes (eq. 2.55'
 and the Froude-Krylov term, ``uvms.dynamics.current``); tau is [force (N), moment (N m) on F_b in
@@ -19,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from uvms.dynamics import bodies, rigid
+from uvms.dynamics import bodies
 from uvms.dynamics.current import flow_of
 from uvms.geometry.quaternion import xi_to_pin
 
@@ -97,6 +98,8 @@ def forward_dynamics(
     model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, tau: np.ndarray, current: np.ndarray
 ) -> np.ndarray:
     """zeta_dot = M^-1 (tau - C zeta - D zeta - N - Xi), shape (6 + n,); NaN if M is not positive definite."""
+    from uvms.dynamics import rigid
+
     q = xi_to_pin(xi, data.q_pin)
     M_RB = rigid.mass_matrix(model, data, q)
     b_RB = rigid.coriolis_force(model, data, q, zeta)
@@ -112,6 +115,8 @@ def inverse_dynamics(
     model: Model, data: Data, xi: np.ndarray, zeta: np.ndarray, zeta_dot: np.ndarray, current: np.ndarray
 ) -> np.ndarray:
     """Tau of eq. 2.125 that produces ``zeta_dot`` at (xi, zeta) in current v_c, shape (6 + n,)."""
+    from uvms.dynamics import rigid
+
     q = xi_to_pin(xi, data.q_pin)
     tau_RB = rigid.inverse_dynamics(model, data, q, zeta, zeta_dot)
     bodies.bias(
@@ -122,8 +127,18 @@ def inverse_dynamics(
 
 
 def mass_matrix(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
-    """M(xi) = M_RB + M_A (eq. 2.127), shape (6 + n, 6 + n)."""
-    return dynamics_terms(model, data, xi, data.zeros, np.zeros(3)).M
+    """M(xi) = M_RB + M_A (eq. 2.127), shape (6 + n, 6 + n), a new array.
+
+    The compiled per-body sum J^T (M_RB,i + M_A,i) J, as ``bodies.terms`` forms M_A with each
+    body's whole inertia (``Model.inertia_origin``) in place of its added mass (its other terms
+    are not used): without pinocchio, so the loop's hard stops do not load it. The tests hold it
+    to the thesis' sums and to pinocchio's CRBA.
+    """
+    M, C, D, N, Xi = data.terms
+    x = np.array(xi, dtype=float)  # writeable: the signature the model's stiffness bounds compiled
+    bodies.terms(model.chain, model.body_array, model.inertia_origin, model.env, x, data.zeros, np.zeros((3, 3)),
+                 M, C, D, N, Xi)  # fmt: skip
+    return M.copy()
 
 
 def restoring_forces(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
@@ -138,6 +153,8 @@ def term_parts(
 
     The arrays are ``data``'s buffers, overwritten by the next call.
     """
+    from uvms.dynamics import rigid
+
     q = xi_to_pin(xi, data.q_pin)
     M_RB = rigid.mass_matrix(model, data, q)
     C_RB = rigid.coriolis_matrix(model, data, q, zeta)
