@@ -2,8 +2,8 @@
 
 Following pinocchio's Model/Data split: :class:`~uvms.params.ModelParams` is what the parameter
 file says (parsed, typed, validated: ``uvms.params``); :class:`Model` is built from it once (the
-pinocchio model, the packed arrays of the compiled kernels, the stiffness bounds of the
-integrator) and never changes; every computation writes into a :class:`Data` that its caller
+packed arrays of the compiled kernels; the pinocchio model and the stiffness bounds of the
+integrator at their first use) and never changes; every computation writes into a :class:`Data` that its caller
 owns (``model.create_data()``), so each thread, simulation and scene passes its own. The
 algorithms are free functions of (model, data, ...): ``uvms.kinematics`` and
 ``uvms.dynamics.total``.

@@ -155,8 +155,11 @@ def test_estop_takes_effect_at_the_next_tick_whatever_is_queued(http: httpx.Clie
         assert r.status_code == 200 and r.json()["engaged"] is True, r.text
         held = state(http)
         assert held["estop"] is True and not any(held["command"])
-        # in effect at once: less than one queued step of 1000 ticks went by (the issue: 10 of them, 4.2 s)
-        assert r.json()["tick"] - before["tick"] < 1000, (r.json()["tick"], before["tick"])
+        # in effect at once, ahead of the queue: the queued steps ran on after it (below), and it landed
+        # within the next two queued steps of 1000 ticks (the issue: after all 10 of them, 4.2 s). The
+        # ticks that go by are the server's reply time times the loop's rate, which is as fast as it
+        # can: alone 119-145 ticks here, once 1385 in CI beside the other test worker
+        assert r.json()["tick"] - before["tick"] < 2000, (r.json()["tick"], before["tick"])
         assert answered < 2.0, answered
         for f in steps:
             assert f.result().status_code == 200
