@@ -103,6 +103,8 @@ def test_compiled_rigid_body_equals_pinocchio(model, states, data):
         b_pin += rigid.coriolis_force(model, data, q, zeta)
         assert rel(M, M_pin) < 1e-12
         assert rel(b, b_pin) < 1e-11
+        # total.mass_matrix, the loop's M without pinocchio (the hard stops), on its own path
+        assert rel(total.mass_matrix(model, model.create_data(), xi), M_pin) < 1e-12
 
 
 @pytest.mark.parametrize("changing", [False, True])
