@@ -42,6 +42,7 @@ DAMPING_LINEAR = slice(8, 14)  # -[X_u, ..., N_r] (eq. 2.117)
 DAMPING_QUADRATIC = slice(14, 20)  # -[X_u|u|, ..., N_r|r|] (eq. 2.118)
 DAMPING_QUADRATIC_ANGULAR = slice(17, 20)  # its moments K, M, N
 BODY_COLUMNS = 20
+VCB = 11  # the row of the 6-vectors of :func:`buffers` that :func:`_prepare` leaves R_0b^T v_c in
 
 
 @njit(cache=True)
@@ -115,7 +116,7 @@ def buffers(n_bodies: int, nv: int):
     A caller that evaluates the dynamics many times per step (the integrator's stages) allocates
     them once and passes them to :func:`bias_into`: per-stage code then allocates nothing.
     Rows: R_0b (3, 3), R_b (n + 1, 3, 3), p_b (n + 1, 3), J and J_dot (n + 1, 6, nv), zeta_r (nv),
-    a_c (nv), the joint axes (n, 6), thirteen 6-vectors, AJ (6, nv), a 6x6 scratch, the composite
+    a_c (nv), the joint axes (n, 6), thirteen 6-vectors (row VCB: R_0b^T v_c), AJ (6, nv), a 6x6 scratch, the composite
     inertia (6, 6) and the joints' twists X_k and C_k X_k (2, n, 6) of :func:`bias_into`.
     """
     return (
@@ -126,15 +127,14 @@ def buffers(n_bodies: int, nv: int):
 
 
 @njit(cache=True)
-def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes):
-    """Shared first half: vehicle rotation, chain, Jacobians, zeta_r and the current term a_c (eq. 2.55')."""
+def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes, vcb):
+    """Shared first half: vehicle rotation, chain, Jacobians, zeta_r, the current term a_c (eq. 2.55'), v_c in F_b."""
     rotation(xi[3:7], R_0b)
     dh_chain.poses(dh, xi[7:], R_b, p_b, axes)
     dh_chain.body_jacobians(R_b, p_b, axes, J)
     for k in range(zeta.shape[0]):
         zeta_r[k] = zeta[k]
         a_c[k] = 0.0
-    vcb = np.empty(3)
     _body_current(R_0b, flow[0], vcb)
     for r in range(3):
         zeta_r[r] -= vcb[r]
@@ -179,7 +179,7 @@ def _prepare(dh, xi, zeta, flow, buf):
     J_i0_dot is not among it: the per-step kernels need it only times a vector (:func:`_jdot_times`).
     """
     R_0b, R_b, p_b, J, zeta_r, a_c, axes = buf[0], buf[1], buf[2], buf[3], buf[5], buf[6], buf[7]
-    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes)
+    _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes, buf[8][VCB, 0:3])
     return R_0b, R_b, J, zeta_r, a_c
 
 
@@ -262,8 +262,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
     Vr, acc, a_rb, F, Vc, Fc, dd, W = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
     V, fsum, delta = vec[9], vec[10], vec[12]
     up = vec[8, 0:3]
-    vcb = vec[11, 0:3]
-    _body_current(R_0b, flow[0], vcb)
+    vcb = vec[VCB, 0:3]  # R_0b^T v_c, from _prepare
     n = J.shape[0] - 1
     for k in range(n):
         o, z = axes[k, 0:3], axes[k, 3:6]
