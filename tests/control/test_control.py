@@ -423,3 +423,27 @@ def test_the_cholesky_threshold_is_the_smallest_eigenvalues():
             lam = np.linalg.eigvalsh(A)[0]
             for t in (lam * (1 - 1e-9), lam * (1 + 1e-9), 0.5 * lam, 2.0 * lam, -1.0):
                 assert redundancy.spd_at_least(A, t) == (lam > t), (k, lam, t)
+
+
+def test_the_weighted_inverse_is_the_damped_formula():
+    """``redundancy.weighted_pinv`` (Cholesky, compiled) against eq. 3.36 with numpy's solver, damped or not.
+
+    J^+ = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1, mu^2 = (1 - sigma_min^2 / sigma_0^2) mu_max^2 below
+    sigma_0 (sigma_min^2 the smallest eigenvalue of J W^-1 J^T), 0 above it.
+    """
+    rng = np.random.default_rng(5)
+    sigma_0, mu_max = 0.3, 0.05
+    for case in range(200):
+        J = rng.normal(size=(6, 12))
+        if case % 2:  # near a singularity of the whole J: the damped branch
+            U, s, Vt = np.linalg.svd(J, full_matrices=False)
+            s[-1] = rng.uniform(0.0, 0.2)
+            J = U @ np.diag(s) @ Vt
+        w = rng.uniform(0.05, 20.0, size=12)
+        A = J @ np.diag(1.0 / w) @ J.T
+        lam = np.linalg.eigvalsh(A)[0]
+        mu2 = (1.0 - max(lam, 0.0) / sigma_0**2) * mu_max**2 if lam < sigma_0**2 else 0.0
+        expected = np.diag(1.0 / w) @ J.T @ np.linalg.inv(A + mu2 * np.eye(6))
+        J_pinv, mu2_got = redundancy.weighted_pinv(J, w, sigma_0, mu_max)
+        assert mu2_got == pytest.approx(mu2, rel=1e-9, abs=1e-15)
+        np.testing.assert_allclose(J_pinv, expected, rtol=0, atol=1e-9 * np.abs(expected).max())

@@ -1,4 +1,4 @@
-"""The reference UVMS replays bit for bit what main flies since its dynamics sum composite inertias.
+"""The reference UVMS replays bit for bit what main flies since its kernels multiply small matrices in loops.
 
 Each file holds, as exact hexadecimal floats, the first 2 s of three shipped runs (the last xi,
 zeta and end-effector position, and tau at the first, middle and last period):
@@ -10,10 +10,13 @@ zeta and end-effector position, and tau at the first, middle and last period):
 - replay_compiled_period.json: computed by that change.
 - replay_composite_inertia.json: computed since the plant's M and bias are summed in F_b with
   composite inertias and J_i0_dot is applied without being formed (``uvms.dynamics.bodies.bias_into``),
-  and the SMC's C products take no 6x6 matrix: again the same equations in another order. From
-  here on, not a bit may change where the algorithm is unchanged.
-The earlier recordings stay within ``ROUNDING`` (measured: 4.4e-14 of the largest value from
-b93bd60's, tau of thesis-4.3-total; 1.1e-15 from the compiled period's, tau of thesis-4.2-smc).
+  and the SMC's C products take no 6x6 matrix: again the same equations in another order.
+- replay_loop_linalg.json: computed since the kernels' small products and the weighted inverse's
+  solve are loops (``uvms.linalg``) instead of BLAS and LAPACK calls, which sum in their own
+  order. From here on, not a bit may change where the algorithm is unchanged.
+The earlier recordings stay within ``ROUNDING`` (measured: 2.7e-14 of the largest value from
+b93bd60's, 5.0e-14 from the compiled period's and from the composite inertias', each tau of
+thesis-4.3-total).
 """
 
 from __future__ import annotations
@@ -29,8 +32,11 @@ from uvms.scenario.runner import run_scenario
 from uvms.scenario.spec import load_scenario
 
 HERE = Path(__file__).parent
-RECORDED = json.loads((HERE / "replay_composite_inertia.json").read_text())
-BEFORE = {name: json.loads((HERE / f"replay_{name}.json").read_text()) for name in ("b93bd60", "compiled_period")}
+RECORDED = json.loads((HERE / "replay_loop_linalg.json").read_text())
+BEFORE = {
+    name: json.loads((HERE / f"replay_{name}.json").read_text())
+    for name in ("b93bd60", "compiled_period", "composite_inertia")
+}
 ROUNDING = 1e-12  # of the largest |value| of a quantity: rounding, not a changed algorithm
 
 

@@ -33,6 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.control.redundancy import arm_sigma_at_least, arm_sigma_min, arm_singular
 from uvms.control.reference import pose_error
 
@@ -94,22 +95,22 @@ def govern(
     # the lag: commanded minus measured pose, in F_0
     e = pose_error(pq_cmd, g_0e)
     R_0e_meas = np.ascontiguousarray(g_0e[0:3, 0:3])
-    e_pos = R_0e_meas @ e[0:3]
-    e_rot = R_0e_meas @ e[3:6]
-    V_vehicle = np.ascontiguousarray(J[:, 0:6]) @ nu
+    e_pos = linalg.mv(R_0e_meas, e[0:3])
+    e_rot = linalg.mv(R_0e_meas, e[3:6])
+    V_vehicle = linalg.mv(J[:, 0:6], nu)
     v_max, w_max, reach_margin, psi_s, psi_margin = limits[0], limits[1], limits[2], limits[3], limits[4]
     flags = 0
     Vs = V.copy()
     s0, s1 = limits[9], limits[10]
     if s1 > s0 and not arm_sigma_at_least(J, s1) and arm_sigma_min(J) < s1:
         sigma, u_min = arm_singular(J)
-        c = u_min @ (V - V_vehicle)
+        c = linalg.dot(u_min, V - V_vehicle)
         k = max(0.0, min(1.0, (sigma - s0) / (s1 - s0)))
         if c != 0.0:
             Vs -= (1.0 - k) * c * u_min
             flags |= 4
-    v_b = R_be @ Vs[0:3]
-    w_b = R_be @ Vs[3:6]
+    v_b = linalg.mv(R_be, Vs[0:3])
+    w_b = linalg.mv(R_be, Vs[3:6])
     v_veh, w_veh = nu[0:3], nu[3:6]
     # reach: velocity relative to the vehicle point under the end effector (v + w x p_be), away from O_s
     p_se = p_be - center
@@ -120,7 +121,7 @@ def govern(
             [w_veh[1] * p_be[2] - w_veh[2] * p_be[1], w_veh[2] * p_be[0] - w_veh[0] * p_be[2],
              w_veh[0] * p_be[1] - w_veh[1] * p_be[0]]
         )  # fmt: skip
-        out_speed = (v_b - v_pt) @ u
+        out_speed = linalg.dot(v_b - v_pt, u)
         allowed = v_max * max(0.0, 1.0 - depth / reach_margin)
         if out_speed > allowed:
             v_b -= (out_speed - allowed) * u
@@ -132,19 +133,19 @@ def govern(
     if excess > 0.0 and n2 > 1e-6 and psi_margin > 0.0:
         g = np.array([-zz * zx / n2, -zz * zy / n2, 1.0])
         sgn = 1.0 if psi > 0.0 else -1.0
-        rate = sgn * (g @ (w_b - w_veh))
+        rate = sgn * linalg.dot(g, w_b - w_veh)
         allowed = w_max * max(0.0, 1.0 - excess / psi_margin)
         if rate > allowed:
-            w_b -= sgn * (rate - allowed) / (g @ g) * g
+            w_b -= sgn * (rate - allowed) / linalg.dot(g, g) * g
             flags |= 2
     # tracking: the commanded world velocity waits for the lag to close
-    R_0e = R_0b @ R_be
-    v_0, lag_v = _wait(R_0b @ v_b, e_pos, limits[5], limits[6])
-    w_0, lag_w = _wait(R_0b @ w_b, e_rot, limits[7], limits[8])
+    R_0e = linalg.mm(R_0b, R_be)
+    v_0, lag_v = _wait(linalg.mv(R_0b, v_b), e_pos, limits[5], limits[6])
+    w_0, lag_w = _wait(linalg.mv(R_0b, w_b), e_rot, limits[7], limits[8])
     if lag_v or lag_w:
         flags |= 8
-    out[0:3] = R_0e.T @ v_0
-    out[3:6] = R_0e.T @ w_0
+    out[0:3] = linalg.mtv(R_0e, v_0)
+    out[3:6] = linalg.mtv(R_0e, w_0)
     return flags
 
 

@@ -30,7 +30,7 @@ from numba import njit
 
 from uvms.control import governor, redundancy, reference, vehicle
 from uvms.geometry.quaternion import rotation, to_rpy
-from uvms.kinematics.dh import jacobians
+from uvms.kinematics.dh import body_jacobian, poses
 from uvms.workspace._bvh import unsigned_distance_many
 from uvms.workspace._grid import contains_many
 
@@ -155,9 +155,10 @@ def kinematic_control(
     dt = limits[DT]
     # J_e0 at the reference: the body Jacobian of F_e = F_n depends on the joints only
     n = chain.shape[0]
-    J_all = np.empty((n + 1, 6, 6 + n))
-    jacobians(chain, xi_d[7:], J_all)
-    J = J_all[n]
+    R_b, p_b, axes = np.empty((n + 1, 3, 3)), np.empty((n + 1, 3)), np.empty((n, 6))
+    poses(chain, xi_d[7:], R_b, p_b, axes)
+    J = np.empty((6, 6 + n))
+    body_jacobian(R_b, p_b, axes, n, J)
     k_v = 1.0
     if sigma_arm != 0.0 and not redundancy.arm_sigma_at_least(J, sigma_arm):
         k_v = redundancy.arm_dexterity(redundancy.arm_sigma_min(J), sigma_arm)

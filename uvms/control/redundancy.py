@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from uvms import linalg
+
 REFERENCE_PERIOD = 0.008  # s, the period at which the thesis' alpha_h was tuned
 
 
@@ -88,11 +90,11 @@ def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
     """
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        lam, U = np.linalg.eigh(Ja @ Ja.T)
+        lam, U = np.linalg.eigh(linalg.mmt(Ja, Ja))
         return np.sqrt(max(lam[0], 0.0)), U[:, 0].copy()
-    lam, V = np.linalg.eigh(Ja.T @ Ja)
-    u = Ja @ np.ascontiguousarray(V[:, 0])
-    n_u = np.sqrt(u @ u)
+    lam, V = np.linalg.eigh(linalg.mtm(Ja, Ja))
+    u = linalg.mv(Ja, V[:, 0])
+    n_u = np.sqrt(linalg.dot(u, u))
     return np.sqrt(max(lam[0], 0.0)), u / n_u if n_u > 0.0 else u
 
 
@@ -101,8 +103,8 @@ def arm_sigma_min(J: np.ndarray) -> float:
     """The arm's smallest singular value of :func:`arm_singular` alone (cheaper)."""
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        return np.sqrt(max(np.linalg.eigvalsh(Ja @ Ja.T)[0], 0.0))
-    return np.sqrt(max(np.linalg.eigvalsh(Ja.T @ Ja)[0], 0.0))
+        return np.sqrt(max(np.linalg.eigvalsh(linalg.mmt(Ja, Ja))[0], 0.0))
+    return np.sqrt(max(np.linalg.eigvalsh(linalg.mtm(Ja, Ja))[0], 0.0))
 
 
 @njit(cache=True)
@@ -114,21 +116,7 @@ def spd_at_least(A: np.ndarray, t: float) -> bool:
     when it fails, which away from singularities is never.
     """
     k = A.shape[0]
-    L = np.empty((k, k))
-    for j in range(k):
-        d = A[j, j] - t
-        for c in range(j):
-            d -= L[j, c] * L[j, c]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, k):
-            x = A[i, j]
-            for c in range(j):
-                x -= L[i, c] * L[j, c]
-            L[i, j] = x / d
-    return True
+    return linalg.cholesky(A, t, np.empty((k, k)))
 
 
 @njit(cache=True)
@@ -136,8 +124,8 @@ def arm_sigma_at_least(J: np.ndarray, sigma: float) -> bool:
     """Whether the arm's smallest singular value (:func:`arm_sigma_min`) is above sigma, by :func:`spd_at_least`."""
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        return spd_at_least(Ja @ Ja.T, sigma * sigma)
-    return spd_at_least(Ja.T @ Ja, sigma * sigma)
+        return spd_at_least(linalg.mmt(Ja, Ja), sigma * sigma)
+    return spd_at_least(linalg.mtm(Ja, Ja), sigma * sigma)
 
 
 @njit(cache=True)
@@ -163,18 +151,27 @@ def weighted_pinv(J: np.ndarray, w: np.ndarray, sigma_0: float, mu_max: float) -
         (J^+ of shape (6 + n, 6), the damping mu^2 used; 0 away from singularities).
     """
     nv = w.shape[0]
-    Winv_Jt = np.empty((nv, 6))
-    for i in range(nv):
-        for r in range(6):
-            Winv_Jt[i, r] = J[r, i] / w[i]
-    A = J @ Winv_Jt
+    J_Winv = np.empty((6, nv))  # J W^-1
+    for r in range(6):
+        for i in range(nv):
+            J_Winv[r, i] = J[r, i] / w[i]
+    A = linalg.mmt(J, J_Winv)
     mu2 = 0.0
     sigma_min2 = sigma_0**2 if spd_at_least(A, sigma_0**2) else np.linalg.eigvalsh(A)[0]
     if sigma_min2 < sigma_0**2:
         mu2 = (1.0 - max(sigma_min2, 0.0) / sigma_0**2) * mu_max**2
         for r in range(6):
             A[r, r] += mu2
-    return np.linalg.solve(A, Winv_Jt.T).T.copy(), mu2
+    # J^+ = W^-1 J^T A^-1 = (A^-1 J W^-1)^T. A = J W^-1 J^T + mu^2 I is positive definite (J's
+    # vehicle columns are invertible, w > 0); should its factor fail all the same (numerically
+    # singular), J^+ is NaN, which the plant reports as a blow-up
+    X = np.empty((6, nv))
+    L = np.empty((6, 6))
+    if linalg.cholesky(A, 0.0, L):
+        linalg.cholesky_solve_many(L, J_Winv, X)
+    else:
+        X[:, :] = np.nan
+    return X.T.copy(), mu2
 
 
 @njit(cache=True)
@@ -221,9 +218,9 @@ def resolve(
         (zeta_d' (6 + n,), the scale s applied to V (1 when nothing was limited), the index of the
         entry that set s, or -1).
     """
-    task = J_pinv @ V
+    task = linalg.mv(J_pinv, V)
     # (I - J^+ J) J_v^T nu_d, with J J_v^T = J[:, :6]
-    null = -(J_pinv @ (np.ascontiguousarray(J[:, 0:6]) @ nu_d))
+    null = -linalg.mv(J_pinv, linalg.mv(J[:, 0:6], nu_d))
     null[0:6] += nu_d
     s = 1.0
     binding = -1

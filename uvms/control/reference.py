@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.geometry import quaternion, so3
 
 
@@ -38,12 +39,12 @@ def se3_step(pq: np.ndarray, V: np.ndarray, dt: float, out: np.ndarray) -> None:
     th = nw * dt
     W = so3.hat(w)
     if th > 1e-8:
-        S = dt * np.eye(3) + (1.0 - np.cos(th)) / nw**2 * W + (th - np.sin(th)) / nw**3 * (W @ W)
+        S = dt * np.eye(3) + (1.0 - np.cos(th)) / nw**2 * W + (th - np.sin(th)) / nw**3 * linalg.mm(W, W)
     else:
         S = dt * np.eye(3) + 0.5 * dt**2 * W
     R = np.empty((3, 3))
     quaternion.rotation(pq[3:7], R)
-    out[0:3] = pq[0:3] + R @ (S @ v)
+    out[0:3] = pq[0:3] + linalg.mv(R, linalg.mv(S, v))
     step = np.empty(4)
     quaternion.exp(w * dt, step)
     quaternion.mul(pq[3:7], step, out[3:7])
@@ -67,10 +68,10 @@ def pose_error(pq_cmd: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     """[R_ref^T (p_cmd - p_ref); log(R_ref^T R_cmd)], the commanded pose seen from the reference, (6,)."""
     R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
     e = np.empty(6)
-    e[0:3] = R_ref.T @ (pq_cmd[0:3] - g_ref[0:3, 3])
+    e[0:3] = linalg.mtv(R_ref, pq_cmd[0:3] - g_ref[0:3, 3])
     R_cmd = np.empty((3, 3))
     quaternion.rotation(pq_cmd[3:7], R_cmd)
-    so3.log(R_ref.T @ R_cmd, e[3:6])
+    so3.log(linalg.mtm(R_ref, R_cmd), e[3:6])
     return e
 
 
@@ -99,7 +100,7 @@ def clik(
     if slipped:
         # pq_cmd <- g_ref exp(e) with the decoupled error: p = p_ref + R_ref e_p, R = R_ref exp(e_r)
         R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
-        pq_cmd[0:3] = g_ref[0:3, 3] + R_ref @ e[0:3]
+        pq_cmd[0:3] = g_ref[0:3, 3] + linalg.mv(R_ref, e[0:3])
         Q_ref, Q_e = np.empty(4), np.empty(4)
         quaternion.quaternion_of(R_ref, Q_ref)
         quaternion.exp(e[3:6], Q_e)

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.control.modes import Mode
 
 if TYPE_CHECKING:
@@ -125,7 +126,7 @@ def limit_thrust(nu_prev: np.ndarray, nu_d: np.ndarray, M_v: np.ndarray, F_max: 
     if not F_max < np.inf:
         return False
     d = nu_d - nu_prev
-    F = M_v @ d
+    F = linalg.mv(M_v, d)
     worst = 0.0
     for k in range(6):
         worst = max(worst, abs(F[k]) / dt)
@@ -207,8 +208,8 @@ def exit_gap(g_be: np.ndarray, V_e: np.ndarray, p_bs: np.ndarray, anticipation: 
     if not anticipation > 0.0:
         return -1.0
     p_se = g_be[0:3, 3] - p_bs
-    n = np.sqrt(p_se @ p_se)
-    v_out = (np.ascontiguousarray(g_be[0:3, 0:3]) @ np.ascontiguousarray(V_e[0:3])) @ p_se / n if n > 0.0 else 0.0
+    n = np.sqrt(linalg.dot(p_se, p_se))
+    v_out = linalg.dot(linalg.mv(g_be[0:3, 0:3], V_e[0:3]), p_se) / n if n > 0.0 else 0.0
     return v_out * v_out / (2.0 * anticipation) if v_out > 0.0 else -1.0
 
 
@@ -229,8 +230,8 @@ def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags,
     k_rp, limit, accel, T = vectors[0, 0:2], vectors[1], vectors[2], vectors[3]
     R_be = np.ascontiguousarray(g_be[0:3, 0:3])
     p_be = g_be[0:3, 3].copy()
-    v_e_b = R_be @ np.ascontiguousarray(V_e[0:3])
-    w_e_b = R_be @ np.ascontiguousarray(V_e[3:6])
+    v_e_b = linalg.mv(R_be, V_e[0:3])
+    w_e_b = linalg.mv(R_be, V_e[3:6])
     p_se = p_be - p_bs
     w_b = nu_prev[3:6]
     nu_s = np.zeros(6)
@@ -238,10 +239,10 @@ def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags,
     follow = v_e_b + np.array(
         [p_bs[1] * w_b[2] - p_bs[2] * w_b[1], p_bs[2] * w_b[0] - p_bs[0] * w_b[2], p_bs[0] * w_b[1] - p_bs[1] * w_b[0]]
     )
-    alpha_v = v_e_b @ p_se  # eq. 3.54
+    alpha_v = linalg.dot(v_e_b, p_se)  # eq. 3.54
     # line 9: the printed alpha_v >= 0, or the text's "moving away" (faster than idle_speed)
-    away = alpha_v > idle_speed * np.sqrt(p_se @ p_se) if return_when_idle else alpha_v >= 0.0
-    if p_se @ p_se < wi_radius * wi_radius:
+    away = alpha_v > idle_speed * np.sqrt(linalg.dot(p_se, p_se)) if return_when_idle else alpha_v >= 0.0
+    if linalg.dot(p_se, p_se) < wi_radius * wi_radius:
         flags[0] = False
         lin = 0
     elif (not inside or exit_soon) and away:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.dynamics import bodies
 from uvms.dynamics.current import flow_of
 from uvms.geometry.quaternion import xi_to_pin
@@ -57,30 +58,10 @@ def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def solve_spd_into(A: np.ndarray, b: np.ndarray, out: np.ndarray, L: np.ndarray, y: np.ndarray) -> None:
     """:func:`_solve_spd` with its scratch L (n, n) and y (n,) (overwritten; only L's lower triangle is used)."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
-            out[:] = np.nan
-            return
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * y[k]
-        y[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = y[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * out[k]
-        out[i] = t / L[i, i]
+    if not linalg.cholesky(A, 0.0, L):
+        out[:] = np.nan
+        return
+    linalg.cholesky_solve(L, b, y, out)
 
 
 @njit(cache=True)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.geometry.quaternion import rotation
 from uvms.geometry.se3 import motion_cross
 
@@ -216,46 +217,52 @@ def forward_kinematics(chain: np.ndarray, q: np.ndarray, all_frames: bool = Fals
 
 @njit(cache=True)
 def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, J: np.ndarray) -> None:
-    """Body Jacobians J_i0 of eq. 2.48 for all n + 1 bodies, shape (n + 1, 6, 6 + n).
+    """Body Jacobians J_i0 of eq. 2.48 for all n + 1 bodies, shape (n + 1, 6, 6 + n) (:func:`body_jacobian`)."""
+    for i in range(J.shape[0]):
+        body_jacobian(R_b, p_b, axes, i, J[i])
+
+
+@njit(cache=True)
+def body_jacobian(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, i: int, J: np.ndarray) -> None:
+    """The body Jacobian J_i0 of eq. 2.48 of body i (0 = the vehicle, n = the end effector) into J (6, 6 + n).
 
     Columns 0..5 are Ad_{g_bi}^{-1} (eq. 2.15); column 6 + k - 1 (joint k <= i) is the unit
     twist of a rotation about joint k's axis expressed in F_i, which equals the column
     Ad_{g_bi}^{-1} X_k of eq. 2.45 with X_k from eq. 2.37: [R_bi^T (z x (p_bi - o)); R_bi^T z]
     with z, o the axis' direction and a point on it in F_b (``axes`` of :func:`poses`; for a DH
-    chain z_{k-1} and the origin of F_{k-1}).
+    chain z_{k-1} and the origin of F_{k-1}); the columns of joints k > i are zero.
     """
-    J[:, :, :] = 0.0
-    for i in range(J.shape[0]):
-        # Ad_{g_bi}^{-1} = [[R^T, -R^T p^], [0, R^T]]
+    J[:, :] = 0.0
+    # Ad_{g_bi}^{-1} = [[R^T, -R^T p^], [0, R^T]]
+    for r in range(3):
+        for k in range(3):
+            J[r, k] = R_b[i, k, r]
+            J[3 + r, 3 + k] = R_b[i, k, r]
+    px = p_b[i, 0]
+    py = p_b[i, 1]
+    pz = p_b[i, 2]
+    for r in range(3):
+        # row r of -R^T p^ : -(R^T)[r, :] @ p^
+        c0 = R_b[i, 0, r]
+        c1 = R_b[i, 1, r]
+        c2 = R_b[i, 2, r]
+        J[r, 3] = -(c1 * pz - c2 * py)
+        J[r, 4] = -(-c0 * pz + c2 * px)
+        J[r, 5] = -(c0 * py - c1 * px)
+    for k in range(1, i + 1):
+        zx = axes[k - 1, 3]
+        zy = axes[k - 1, 4]
+        zz = axes[k - 1, 5]
+        dx = px - axes[k - 1, 0]
+        dy = py - axes[k - 1, 1]
+        dz = pz - axes[k - 1, 2]
+        vx = zy * dz - zz * dy
+        vy = zz * dx - zx * dz
+        vz = zx * dy - zy * dx
+        col = 5 + k
         for r in range(3):
-            for k in range(3):
-                J[i, r, k] = R_b[i, k, r]
-                J[i, 3 + r, 3 + k] = R_b[i, k, r]
-        px = p_b[i, 0]
-        py = p_b[i, 1]
-        pz = p_b[i, 2]
-        for r in range(3):
-            # row r of -R^T p^ : -(R^T)[r, :] @ p^
-            c0 = R_b[i, 0, r]
-            c1 = R_b[i, 1, r]
-            c2 = R_b[i, 2, r]
-            J[i, r, 3] = -(c1 * pz - c2 * py)
-            J[i, r, 4] = -(-c0 * pz + c2 * px)
-            J[i, r, 5] = -(c0 * py - c1 * px)
-        for k in range(1, i + 1):
-            zx = axes[k - 1, 3]
-            zy = axes[k - 1, 4]
-            zz = axes[k - 1, 5]
-            dx = px - axes[k - 1, 0]
-            dy = py - axes[k - 1, 1]
-            dz = pz - axes[k - 1, 2]
-            vx = zy * dz - zz * dy
-            vy = zz * dx - zx * dz
-            vz = zx * dy - zy * dx
-            col = 5 + k
-            for r in range(3):
-                J[i, r, col] = R_b[i, 0, r] * vx + R_b[i, 1, r] * vy + R_b[i, 2, r] * vz
-                J[i, 3 + r, col] = R_b[i, 0, r] * zx + R_b[i, 1, r] * zy + R_b[i, 2, r] * zz
+            J[r, col] = R_b[i, 0, r] * vx + R_b[i, 1, r] * vy + R_b[i, 2, r] * vz
+            J[3 + r, col] = R_b[i, 0, r] * zx + R_b[i, 1, r] * zy + R_b[i, 2, r] * zz
 
 
 @njit(cache=True)
@@ -315,5 +322,5 @@ def ee_poses(chain: np.ndarray, xi: np.ndarray, g_be: np.ndarray, g_0e: np.ndarr
     g_0e[3, 3] = 1.0
     g_be[0:3, 0:3] = R_b[n]
     g_be[0:3, 3] = p_b[n]
-    g_0e[0:3, 0:3] = R_0b @ R_b[n]
-    g_0e[0:3, 3] = xi[0:3] + R_0b @ p_b[n]
+    g_0e[0:3, 0:3] = linalg.mm(R_0b, R_b[n])
+    g_0e[0:3, 3] = xi[0:3] + linalg.mv(R_0b, p_b[n])

@@ -1,0 +1,160 @@
+"""Small dense linear algebra for the compiled kernels: products and the Cholesky factor, as loops.
+
+numba compiles ``A @ x`` into a call to BLAS: about 120 ns for a 3x3 matrix times a vector and
+170 ns for two 3x3 matrices, against about 20 ns for the loop (measured from numba on this 2-core
+machine), and ``np.linalg.solve`` into LAPACK's LU with copies in and out (1.25 us for a 6x6
+system of 12 right-hand sides). The loop's matrices are 3x3 to 6x12, so the kernels use these
+instead, which also leaves numba's BLAS and LAPACK wrappers out of a first start's compilation.
+Sums run over the inner index in order (no fused multiply-add).
+
+Shapes: A (m, k), x (k,) or (m,), B (k, p) or (m, p); every function returns a new array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x: (m, k) times (k,), (m,)."""
+    m, k = A.shape
+    out = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(k):
+            s += A[i, j] * x[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def mtv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A^T x: (m, k) transposed times (m,), (k,)."""
+    m, k = A.shape
+    out = np.empty(k)
+    for j in range(k):
+        s = 0.0
+        for i in range(m):
+            s += A[i, j] * x[i]
+        out[j] = s
+    return out
+
+
+@njit(cache=True)
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B: (m, k) times (k, p), (m, p)."""
+    m, k = A.shape
+    p = B.shape[1]
+    out = np.empty((m, p))
+    for i in range(m):
+        for c in range(p):
+            s = 0.0
+            for j in range(k):
+                s += A[i, j] * B[j, c]
+            out[i, c] = s
+    return out
+
+
+@njit(cache=True)
+def mtm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^T B: (m, k) transposed times (m, p), (k, p)."""
+    m, k = A.shape
+    p = B.shape[1]
+    out = np.empty((k, p))
+    for i in range(k):
+        for c in range(p):
+            s = 0.0
+            for j in range(m):
+                s += A[j, i] * B[j, c]
+            out[i, c] = s
+    return out
+
+
+@njit(cache=True)
+def mmt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B^T: (m, k) times (p, k) transposed, (m, p)."""
+    m, k = A.shape
+    p = B.shape[0]
+    out = np.empty((m, p))
+    for i in range(m):
+        for c in range(p):
+            s = 0.0
+            for j in range(k):
+                s += A[i, j] * B[c, j]
+            out[i, c] = s
+    return out
+
+
+@njit(cache=True)
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """The dot product a . b of two vectors of one length."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def cholesky(A: np.ndarray, shift: float, L: np.ndarray) -> bool:
+    """The lower Cholesky factor of A - shift I (A (n, n) symmetric, its lower triangle read) into L.
+
+    Returns whether it exists (every pivot > 0): A - shift I is positive definite. L's strict
+    upper triangle is not written; on False, L is partly written.
+    """
+    n = A.shape[0]
+    for j in range(n):
+        d = A[j, j] - shift
+        for c in range(j):
+            d -= L[j, c] * L[j, c]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            x = A[i, j]
+            for c in range(j):
+                x -= L[i, c] * L[j, c]
+            L[i, j] = x / d
+    return True
+
+
+@njit(cache=True)
+def cholesky_solve(L: np.ndarray, b: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    """Solve L L^T x = b into ``out`` (n,), L from :func:`cholesky`; y (n,) is scratch."""
+    n = L.shape[0]
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = y[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * out[k]
+        out[i] = t / L[i, i]
+
+
+@njit(cache=True)
+def cholesky_solve_many(L: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """Solve L L^T X = B into ``out`` (n, p) for every column of B (n, p), L from :func:`cholesky`.
+
+    Each column's arithmetic is :func:`cholesky_solve`'s; the loops run along the rows, over all
+    columns at once.
+    """
+    n, p = B.shape
+    for i in range(n):
+        for c in range(p):
+            out[i, c] = B[i, c]
+        for k in range(i):
+            for c in range(p):
+                out[i, c] -= L[i, k] * out[k, c]
+        for c in range(p):
+            out[i, c] /= L[i, i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            for c in range(p):
+                out[i, c] -= L[k, i] * out[k, c]
+        for c in range(p):
+            out[i, c] /= L[i, i]
