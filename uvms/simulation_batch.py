@@ -152,10 +152,13 @@ class SimulationBatch:
         old = self._a
         kc = self.config.kinematic
         limits = (kc.max_ee_speed, kc.max_ee_rate)
-        V_in = np.empty((N, 6))
-        for k in range(N):  # Simulation.step's own check, frame and clip (the frame's error from row 0)
-            R_0b_d = rotation_matrix(old["xi_d"][k, 3:7]) if frame == "world" else None
-            V_in[k] = tool_twist(raw[k], frame, R_0b_d, old["poses"][k, 2, 0:3, 0:3], limits)[0]
+        # Simulation.step's own check, frame and clip, row by row (the frame's error from row 0)
+        R_be = old["poses"][:, 2, 0:3, 0:3]
+        Q_0b = old["xi_d"][:, 3:7] if frame == "world" else [None] * N
+        V_in = np.array([
+            tool_twist(row, frame, None if Q is None else rotation_matrix(Q), R, limits)[0]
+            for row, Q, R in zip(raw, Q_0b, R_be, strict=True)
+        ])  # fmt: skip
         moving = V_in.any(axis=1)
         tripped = np.array([bool(t) for t in self._trip])
         blown = np.array([d != "" for d in self._diverged])
@@ -213,6 +216,8 @@ class SimulationBatch:
         new["holding"][active] = False
         new["actuators_off"][active] = False
         for k in np.flatnonzero(active).tolist():
+            self._trip[k] = ""
+        for k in np.flatnonzero(active & (check >= 0)).tolist():
             self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
         if not active.all():

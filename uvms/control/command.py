@@ -46,12 +46,16 @@ def tool_twist(
     n_w = math.sqrt(wx * wx + wy * wy + wz * wz)
     if not (math.isfinite(n_v) and math.isfinite(n_w)):
         raise CommandError(f"expected finite numbers, got {V.tolist()}", loc=("twist",))
-    if frame != "tool":
-        R = R_be if frame == "vehicle" else np.asarray(R_0b) @ R_be
-        V = np.concatenate([R.T @ V[0:3], R.T @ V[3:6]])
     clipped = n_v > limits[0] or n_w > limits[1]
-    if n_v > limits[0]:
-        V[0:3] *= limits[0] / n_v
-    if n_w > limits[1]:
-        V[3:6] *= limits[1] / n_w
-    return V, clipped
+    if frame == "tool" and not clipped:
+        return V, False
+    if frame != "tool":
+        # the parts in F_e: R^T v with R = R_be ("vehicle") or R_0b R_be ("world"), so R_be^T (R_0b^T v);
+        # in floats, as the norms: numpy's matmul costs a microsecond per 3-vector here
+        for R in (R_0b, R_be) if frame == "world" else (R_be,):
+            (a, b, c), (d, e, f), (g, h, i) = np.asarray(R).tolist()
+            vx, vy, vz = a * vx + d * vy + g * vz, b * vx + e * vy + h * vz, c * vx + f * vy + i * vz
+            wx, wy, wz = a * wx + d * wy + g * wz, b * wx + e * wy + h * wz, c * wx + f * wy + i * wz
+    k_v = limits[0] / n_v if n_v > limits[0] else 1.0
+    k_w = limits[1] / n_w if n_w > limits[1] else 1.0
+    return np.array([vx * k_v, vy * k_v, vz * k_v, wx * k_w, wy * k_w, wz * k_w]), clipped
