@@ -249,11 +249,8 @@ class Simulation:
         m, sc = self.model, config.smc
         stiffness = np.array(m.stiffness, dtype=float)
         self._model_arrays = (m.chain, m.body_array, m.added_mass_origin, m.env, m.rigid_inertia_origin, stiffness)
-        k = sc.estimate_scale
         # in the order of uvms.closed_loop's constants
-        limit = np.inf if sc.tau_limit is None else sc.tau_limit
-        scalars = [sc.lam, sc.c, sc.boundary_layer, limit, k.M, k.C, k.D, k.N, k.Xi]
-        self._smc_arrays = (np.array(scalars), sc.Kq, np.stack([sc.Ki, sc.Kd, sc.Ks, sc.integral_limit]))
+        self._smc_arrays = (np.array(smc.law_scalars(sc)), sc.Kq, np.stack([sc.Ki, sc.Kd, sc.Ks, sc.integral_limit]))
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
             math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,

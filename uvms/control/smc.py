@@ -188,19 +188,27 @@ def control(
     nv = zeta.size
     z = np.zeros(nv) if z is None else z
     # every term in one compiled call (``data`` is not needed: the library's (model, data) signature)
-    k = gains.estimate_scale
-    scale = np.array([k.M, k.C, k.D, k.N, k.Xi])
-    limit = np.inf if gains.tau_limit is None else gains.tau_limit
+    lam, c, epsilon, limit, *scale = law_scalars(gains)
     out = np.empty((8, nv))  # zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next
     saturated = np.empty(nv, dtype=np.bool_)
     eta_err = _control(
-        gains.lam, gains.c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
+        lam, c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
         model.chain, model.body_array, model.added_mass_origin, model.env, flow_of(current_estimate),
-        model.rigid_inertia_origin, scale, gains.Kd, gains.Ks, gains.boundary_layer, limit,
+        model.rigid_inertia_origin, np.array(scale), gains.Kd, gains.Ks, epsilon, limit,
         gains.integral_limit, dt, out, saturated,
     )  # fmt: skip
     zeta_s, zeta_s_dot, e, _, tau, tau_raw, s, z_next = out
     return SMCOutput(tau, tau_raw, saturated, s, zeta_s, zeta_s_dot, e, eta_err, z_next)
+
+
+def law_scalars(gains: SMCConfig) -> list[float]:
+    """The law's scalar settings: [lambda, c, epsilon, tau_limit (inf = none), the estimate scales of M, C, D, N, Xi].
+
+    In the order of ``uvms.closed_loop``'s ``smc_scalars`` (its constants LAM to SCALE).
+    """
+    k = gains.estimate_scale
+    limit = np.inf if gains.tau_limit is None else gains.tau_limit
+    return [gains.lam, gains.c, gains.boundary_layer, limit, k.M, k.C, k.D, k.N, k.Xi]
 
 
 @njit(cache=True)
