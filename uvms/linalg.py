@@ -7,7 +7,8 @@ system of 12 right-hand sides). The loop's matrices are 3x3 to 6x12, so the kern
 instead, which also leaves numba's BLAS and LAPACK wrappers out of a first start's compilation.
 Sums run over the inner index in order (no fused multiply-add).
 
-Shapes: A (m, k), x (k,) or (m,), B (k, p) or (m, p); every function returns a new array.
+Shapes: A (m, k), x (k,) or (m,), B (k, p) or (m, p); the products return a new array, the
+factor and the solves write into the arrays they are given.
 """
 
 from __future__ import annotations
