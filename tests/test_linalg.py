@@ -16,15 +16,15 @@ def test_the_products_are_numpys(shape):
     x, y = rng.normal(size=k), rng.normal(size=m)
     tol = dict(rtol=0, atol=1e-14 * k)
     np.testing.assert_allclose(linalg.mm(A, B), A @ B, **tol)
-    np.testing.assert_allclose(linalg.mtm(A, C), A.T @ C, **tol)
-    np.testing.assert_allclose(linalg.mmt(A, B.T), A @ B, **tol)
+    np.testing.assert_allclose(linalg.mm(A.T, C), A.T @ C, **tol)
+    np.testing.assert_allclose(linalg.mm(A, np.ascontiguousarray(B.T).T), A @ B, **tol)
     np.testing.assert_allclose(linalg.mv(A, x), A @ x, **tol)
-    np.testing.assert_allclose(linalg.mtv(A, y), A.T @ y, **tol)
+    np.testing.assert_allclose(linalg.mv(A.T, y), A.T @ y, **tol)
     assert linalg.dot(x, x) == pytest.approx(x @ x, rel=1e-14)
-    # strided views (the kernels pass blocks of larger arrays)
+    # transposes and strided views (the kernels pass blocks of larger arrays)
     G, v = rng.normal(size=(8, 8)), rng.normal(size=8)
     np.testing.assert_allclose(linalg.mv(G[1:4, 2:5], v[0:3]), G[1:4, 2:5] @ v[0:3], **tol)
-    np.testing.assert_allclose(linalg.mtm(G[0:3, 0:3], G[4:7, 1:4]), G[0:3, 0:3].T @ G[4:7, 1:4], **tol)
+    np.testing.assert_allclose(linalg.mm(G[0:3, 0:3].T, G[4:7, 1:4]), G[0:3, 0:3].T @ G[4:7, 1:4], **tol)
 
 
 def test_the_cholesky_factor_and_solves_are_lapacks():

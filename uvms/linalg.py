@@ -7,8 +7,8 @@ system of 12 right-hand sides). The loop's matrices are 3x3 to 6x12, so the kern
 instead, which also leaves numba's BLAS and LAPACK wrappers out of a first start's compilation.
 Sums run over the inner index in order (no fused multiply-add).
 
-Shapes: A (m, k), x (k,) or (m,), B (k, p) or (m, p); the products return a new array, the
-factor and the solves write into the arrays they are given.
+Shapes: A (m, k), x (k,), B (k, p); the products return a new array, the factor and the solves
+write into the arrays they are given. Transposes are views (``A.T``): the same loops read them.
 """
 
 from __future__ import annotations
@@ -31,19 +31,6 @@ def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def mtv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """A^T x: (m, k) transposed times (m,), (k,)."""
-    m, k = A.shape
-    out = np.empty(k)
-    for j in range(k):
-        s = 0.0
-        for i in range(m):
-            s += A[i, j] * x[i]
-        out[j] = s
-    return out
-
-
-@njit(cache=True)
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A B: (m, k) times (k, p), (m, p)."""
     m, k = A.shape
@@ -54,36 +41,6 @@ def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
             s = 0.0
             for j in range(k):
                 s += A[i, j] * B[j, c]
-            out[i, c] = s
-    return out
-
-
-@njit(cache=True)
-def mtm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A^T B: (m, k) transposed times (m, p), (k, p)."""
-    m, k = A.shape
-    p = B.shape[1]
-    out = np.empty((k, p))
-    for i in range(k):
-        for c in range(p):
-            s = 0.0
-            for j in range(m):
-                s += A[j, i] * B[j, c]
-            out[i, c] = s
-    return out
-
-
-@njit(cache=True)
-def mmt(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B^T: (m, k) times (p, k) transposed, (m, p)."""
-    m, k = A.shape
-    p = B.shape[0]
-    out = np.empty((m, p))
-    for i in range(m):
-        for c in range(p):
-            s = 0.0
-            for j in range(k):
-                s += A[i, j] * B[c, j]
             out[i, c] = s
     return out
 

@@ -90,9 +90,9 @@ def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
     """
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        lam, U = np.linalg.eigh(linalg.mmt(Ja, Ja))
+        lam, U = np.linalg.eigh(linalg.mm(Ja, Ja.T))
         return np.sqrt(max(lam[0], 0.0)), U[:, 0].copy()
-    lam, V = np.linalg.eigh(linalg.mtm(Ja, Ja))
+    lam, V = np.linalg.eigh(linalg.mm(Ja.T, Ja))
     u = linalg.mv(Ja, V[:, 0])
     n_u = np.sqrt(linalg.dot(u, u))
     return np.sqrt(max(lam[0], 0.0)), u / n_u if n_u > 0.0 else u
@@ -103,8 +103,8 @@ def arm_sigma_min(J: np.ndarray) -> float:
     """The arm's smallest singular value of :func:`arm_singular` alone (cheaper)."""
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        return np.sqrt(max(np.linalg.eigvalsh(linalg.mmt(Ja, Ja))[0], 0.0))
-    return np.sqrt(max(np.linalg.eigvalsh(linalg.mtm(Ja, Ja))[0], 0.0))
+        return np.sqrt(max(np.linalg.eigvalsh(linalg.mm(Ja, Ja.T))[0], 0.0))
+    return np.sqrt(max(np.linalg.eigvalsh(linalg.mm(Ja.T, Ja))[0], 0.0))
 
 
 @njit(cache=True)
@@ -124,8 +124,8 @@ def arm_sigma_at_least(J: np.ndarray, sigma: float) -> bool:
     """Whether the arm's smallest singular value (:func:`arm_sigma_min`) is above sigma, by :func:`spd_at_least`."""
     Ja = np.ascontiguousarray(J[:, 6:])
     if Ja.shape[1] >= 6:
-        return spd_at_least(linalg.mmt(Ja, Ja), sigma * sigma)
-    return spd_at_least(linalg.mtm(Ja, Ja), sigma * sigma)
+        return spd_at_least(linalg.mm(Ja, Ja.T), sigma * sigma)
+    return spd_at_least(linalg.mm(Ja.T, Ja), sigma * sigma)
 
 
 @njit(cache=True)
@@ -155,7 +155,7 @@ def weighted_pinv(J: np.ndarray, w: np.ndarray, sigma_0: float, mu_max: float) -
     for r in range(6):
         for i in range(nv):
             J_Winv[r, i] = J[r, i] / w[i]
-    A = linalg.mmt(J, J_Winv)
+    A = linalg.mm(J, J_Winv.T)
     mu2 = 0.0
     sigma_min2 = sigma_0**2 if spd_at_least(A, sigma_0**2) else np.linalg.eigvalsh(A)[0]
     if sigma_min2 < sigma_0**2:

@@ -68,10 +68,10 @@ def pose_error(pq_cmd: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     """[R_ref^T (p_cmd - p_ref); log(R_ref^T R_cmd)], the commanded pose seen from the reference, (6,)."""
     R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
     e = np.empty(6)
-    e[0:3] = linalg.mtv(R_ref, pq_cmd[0:3] - g_ref[0:3, 3])
+    e[0:3] = linalg.mv(R_ref.T, pq_cmd[0:3] - g_ref[0:3, 3])
     R_cmd = np.empty((3, 3))
     quaternion.rotation(pq_cmd[3:7], R_cmd)
-    so3.log(linalg.mtm(R_ref, R_cmd), e[3:6])
+    so3.log(linalg.mm(R_ref.T, R_cmd), e[3:6])
     return e
 
 

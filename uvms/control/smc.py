@@ -98,7 +98,7 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     R_d = np.empty((3, 3))
     quaternion.rotation(xi[3:7], R)
     quaternion.rotation(xi_d[3:7], R_d)
-    R_err = linalg.mtm(R, R_d)  # desired frame seen from the actual one
+    R_err = linalg.mm(R.T, R_d)  # desired frame seen from the actual one
     v, w = zeta[0:3], zeta[3:6]
     v_d, w_d = zeta_d[0:3], zeta_d[3:6]
     x_err = xi_d[0:3] - xi[0:3]
@@ -110,7 +110,7 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     eps_err = Q_err[1:4] / n
     sgn = 1.0 if eta_err >= 0.0 else -1.0
 
-    zeta_s[0:3] = linalg.mv(R_err, v_d) + lam * linalg.mtv(R_d, x_err)
+    zeta_s[0:3] = linalg.mv(R_err, v_d) + lam * linalg.mv(R_d.T, x_err)
     zeta_s[3:6] = linalg.mv(R_err, w_d) + 2.0 * c * sgn * eps_err
     zeta_s[6:] = zeta_d[6:] + Kq * (xi_d[7:] - xi[7:])
 
@@ -118,12 +118,12 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     R_err_dot = -linalg.mm(so3.hat(w), R_err) + linalg.mm(R_err, so3.hat(w_d))
     x_err_dot = linalg.mv(R_d, v_d) - linalg.mv(R, v)
     # eq. 2.12 for Q_err = Q_bar * Q_d: its body rate (in the desired frame) is w_d - R_err^T w
-    w_rel = w_d - linalg.mtv(R_err, w)
+    w_rel = w_d - linalg.mv(R_err.T, w)
     eps_err_dot = 0.5 * (eta_err * w_rel + so3.cross(eps_err, w_rel))
     zeta_s_dot[0:3] = (
         linalg.mv(R_err_dot, v_d)
         + linalg.mv(R_err, zeta_d_dot[0:3])
-        + lam * (-linalg.mv(so3.hat(w_d), linalg.mtv(R_d, x_err)) + linalg.mtv(R_d, x_err_dot))
+        + lam * (-linalg.mv(so3.hat(w_d), linalg.mv(R_d.T, x_err)) + linalg.mv(R_d.T, x_err_dot))
     )
     zeta_s_dot[3:6] = linalg.mv(R_err_dot, w_d) + linalg.mv(R_err, zeta_d_dot[3:6]) + 2.0 * c * sgn * eps_err_dot
     zeta_s_dot[6:] = zeta_d_dot[6:] + Kq * (zeta_d[6:] - zeta[6:])
@@ -132,7 +132,7 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     e[6:] = xi_d[7:] - xi[7:]
     # integral action: z_dot is the error in the units of the proportional terms of eq. 3.22
     # (position error in the desired frame, 2 sign(eta~) eps~, q~), and its rate is exact
-    z_dot[0:3] = linalg.mtv(R_d, x_err)
+    z_dot[0:3] = linalg.mv(R_d.T, x_err)
     z_dot[3:6] = 2.0 * sgn * eps_err
     z_dot[6:] = e[6:]
     for r in range(zeta.shape[0]):
