@@ -1,10 +1,17 @@
-"""Point numba's on-disk cache at a folder keyed by the hash of this package's sources.
+"""Point numba's on-disk cache at a folder keyed by the hash of this package's sources; set LLVM's level.
 
 numba's ``cache=True`` checks only the file that defines a function, not the files of the
 functions it calls: after an edit or an upgrade of ``uvms/dynamics/bodies.py`` the integrator
 in ``uvms/integrator.py`` would keep running its stale compiled copy. Keying the whole cache on
 all kernel modules makes any change to compiled code start from a fresh cache. Must run before
 any kernel is defined.
+
+numba optimises each kernel's LLVM module at ``NUMBA_OPT`` (default 3), and again with every
+callee linked in at each caller: a period's kernels nest several calls deep, so the same small
+loops are optimised at every level of the nesting. They are explicit loops that leave LLVM little
+to find beyond level 1 (no fastmath, so no level reorders a sum: the same bits at every level),
+and level 1 compiles them in ~20 % less time with no slower code (the figures beside
+``OPT_LEVEL``). A ``NUMBA_OPT`` the user sets is kept.
 """
 
 from __future__ import annotations
@@ -28,12 +35,26 @@ def _sources_hash() -> str:
     return digest.hexdigest()[:16]
 
 
+# LLVM's optimisation level for the kernels (NUMBA_OPT). One process compiling the server's kernels
+# cold (build_simulation, 2 cores, runs one after the other): 84.1 and 84.8 s at levels 1 and 0
+# against 103.7 s at 2 and 108.6 s at 3 (numba's default). One plant step (``uvms bench dynamics``,
+# alternating): 85.5, 80.2 us at 8 ms and 34.9, 32.3 us at 2 ms at level 1 against 95.6, 85.4 and
+# 37.8, 34.7 us at 3.
+OPT_LEVEL = "1"
+
+
 def configure() -> str:
-    """Set NUMBA_CACHE_DIR (unless the user did) and return the folder in use."""
+    """Set NUMBA_OPT and NUMBA_CACHE_DIR (unless the user did) and return the cache folder in use."""
+    os.environ.setdefault("NUMBA_OPT", OPT_LEVEL)
+    numba = sys.modules.get("numba")
+    if numba is not None and str(numba.config.OPT) != os.environ["NUMBA_OPT"]:
+        # an earlier import read the variable; numba's code generator reads this at its first compilation
+        numba.config.OPT = type(numba.config.OPT)(os.environ["NUMBA_OPT"])
     if "NUMBA_CACHE_DIR" in os.environ:
         return os.environ["NUMBA_CACHE_DIR"]
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "uvms"
-    folder = base / f"numba-{_sources_hash()}"
+    # numba's index does not tell the levels apart: code from another level would load unnoticed
+    folder = base / f"numba-{_sources_hash()}-o{os.environ['NUMBA_OPT']}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
@@ -42,7 +63,6 @@ def configure() -> str:
     os.environ["NUMBA_CACHE_DIR"] = str(folder)
     # numba reads the variable when it is imported; only an earlier import needs telling
     # (importing numba here would cost every ``import uvms`` half a second)
-    numba = sys.modules.get("numba")
     if numba is not None:
         numba.config.CACHE_DIR = str(folder)
     return str(folder)
