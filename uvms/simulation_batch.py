@@ -23,7 +23,7 @@ import numpy as np
 
 from uvms import closed_loop
 from uvms.control import redundancy, vehicle, watchdog
-from uvms.control.command import tool_twist
+from uvms.control.command import tool_twists
 from uvms.control.config import ControlConfig
 from uvms.dynamics.current import WaterState
 from uvms.errors import CommandError, SimulationDiverged
@@ -152,13 +152,9 @@ class SimulationBatch:
         old = self._a
         kc = self.config.kinematic
         limits = (kc.max_ee_speed, kc.max_ee_rate)
-        # Simulation.step's own check, frame and clip, row by row (the frame's error from row 0)
-        R_be = old["poses"][:, 2, 0:3, 0:3]
-        Q_0b = old["xi_d"][:, 3:7] if frame == "world" else [None] * N
-        V_in = np.array([
-            tool_twist(row, frame, None if Q is None else rotation_matrix(Q), R, limits)[0]
-            for row, Q, R in zip(raw, Q_0b, R_be, strict=True)
-        ])  # fmt: skip
+        # Simulation.step's frame and clip, for all rows at once
+        R_0b = np.array([rotation_matrix(Q) for Q in old["xi_d"][:, 3:7]]) if frame == "world" else None
+        V_in = tool_twists(raw, frame, R_0b, old["poses"][:, 2, 0:3, 0:3], limits)[0]
         moving = V_in.any(axis=1)
         tripped = np.array([bool(t) for t in self._trip])
         blown = np.array([d != "" for d in self._diverged])

@@ -33,8 +33,7 @@ def tool_twist(
     Raises:
         CommandError: not six finite numbers, or an unknown frame.
     """
-    if frame not in FRAMES:
-        raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
+    _check_frame(frame)
     try:
         V = np.array(twist, dtype=float)
     except (TypeError, ValueError):
@@ -59,3 +58,43 @@ def tool_twist(
     k_v = limits[0] / n_v if n_v > limits[0] else 1.0
     k_w = limits[1] / n_w if n_w > limits[1] else 1.0
     return np.array([vx * k_v, vy * k_v, vz * k_v, wx * k_w, wy * k_w, wz * k_w]), clipped
+
+
+def tool_twists(
+    twists: np.ndarray, frame: str, R_0b: np.ndarray | None, R_be: np.ndarray, limits: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`tool_twist` of N twists at once, row k with R_0b[k] and R_be[k] (N, 3, 3): the same bits.
+
+    The same arithmetic in the same order, on columns of N numbers (numpy rounds each elementwise
+    product, sum and root as Python's floats do): ``uvms.SimulationBatch`` resolves its pilots'
+    twists with it in one pass instead of N calls. ``twists`` (N, 6) must be finite (the caller's
+    check, which names the row); R_0b is read for "world" only.
+
+    Returns:
+        (V_0e (N, 6), which rows were clipped (N,) bool).
+
+    Raises:
+        CommandError: an unknown frame.
+    """
+    _check_frame(frame)
+    vx, vy, vz, wx, wy, wz = np.asarray(twists, dtype=float).T
+    n_v = np.sqrt(vx * vx + vy * vy + vz * vz)
+    n_w = np.sqrt(wx * wx + wy * wy + wz * wz)
+    if frame != "tool":
+        # R^T v as tool_twist sums it: row j of R^T is column j of R
+        for R in (R_0b, R_be) if frame == "world" else (R_be,):
+            R = np.asarray(R)
+            a, d, g, b, e, h, c, f, i = (R[:, r, j] for j in range(3) for r in range(3))
+            vx, vy, vz = a * vx + d * vy + g * vz, b * vx + e * vy + h * vz, c * vx + f * vy + i * vz
+            wx, wy, wz = a * wx + d * wy + g * wz, b * wx + e * wy + h * wz, c * wx + f * wy + i * wz
+    over_v, over_w = n_v > limits[0], n_w > limits[1]
+    with np.errstate(divide="ignore"):  # a zero norm is not over its limit: its quotient is not used
+        k_v = np.where(over_v, limits[0] / n_v, 1.0)
+        k_w = np.where(over_w, limits[1] / n_w, 1.0)
+    V = np.stack([vx * k_v, vy * k_v, vz * k_v, wx * k_w, wy * k_w, wz * k_w], axis=1)
+    return V, over_v | over_w
+
+
+def _check_frame(frame: str) -> None:
+    if frame not in FRAMES:
+        raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
