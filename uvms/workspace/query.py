@@ -226,8 +226,10 @@ def _as_point(p: Any, what: str) -> np.ndarray:
 
 
 def _as_points(P: Any, what: str) -> np.ndarray:
+    # always a new writeable C array: the one type the compiled queries see from here and from the
+    # loop's kernels (a read-only or strided one made numba compile W_s's distance three times)
     try:
-        a = np.ascontiguousarray(P, dtype=np.float64)
+        a = np.array(P, dtype=np.float64, order="C")
     except (TypeError, ValueError) as exc:
         raise WorkspaceError(f"{what}: expected points (N, 3) of numbers") from exc
     if a.ndim != 2 or a.shape[1] != 3:
@@ -617,8 +619,8 @@ class Workspace:
 
     def distance_to_boundary(self, p: Any) -> float:
         """Unsigned distance from p (3,) in F_b to the boundary of W_s [m]."""
-        a = _as_point(p, "distance_to_boundary")
-        return float(unsigned_distance_many(a[None, :], self.vertices, self.faces, *self._bvh)[0])
+        A = _as_points(_as_point(p, "distance_to_boundary")[None, :], "distance_to_boundary")
+        return float(unsigned_distance_many(A, self.vertices, self.faces, *self._bvh)[0])
 
     def signed_distance_many(self, P: Any) -> np.ndarray:
         """Signed distance to the boundary of W_s [m], positive inside, (N, 3) -> (N,)."""
