@@ -36,12 +36,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from uvms import closed_loop
 from uvms.actuation import ThrusterSet, allocate
 from uvms.control import governor, period, redundancy, reference, smc, vehicle, watchdog
 from uvms.control.command import tool_twist
 from uvms.control.config import ControlConfig, CurrentConfig
 from uvms.dynamics import total
-from uvms.dynamics.current import Water, WaterState
+from uvms.dynamics.current import Water, WaterState, flow_of
 from uvms.errors import CommandError, ConfigError, WorkspaceError
 from uvms.geometry.quaternion import from_rotation, rotation_matrix
 from uvms.geometry.se3 import homogeneous
@@ -251,6 +252,15 @@ class Simulation:
         self._model_arrays = (m.chain, m.body_array, m.added_mass_origin, m.env, m.rigid_inertia_origin, stiffness)
         # in the order of uvms.closed_loop's constants
         self._smc_arrays = (np.array(smc.law_scalars(sc)), sc.Kq, np.stack([sc.Ki, sc.Kd, sc.Ks, sc.integral_limit]))
+        # and smc._control's settings as closed_loop.plant hands them on (before the state, after the model):
+        # smc.control would pack them again every period
+        scalars, Kq, vectors = self._smc_arrays
+        cl = closed_loop
+        self._smc_gains = (scalars[cl.LAM], scalars[cl.ATTITUDE], Kq, vectors[cl.KI])
+        self._smc_settings = (
+            scalars[cl.SCALE], vectors[cl.KD], vectors[cl.KS], scalars[cl.EPSILON], scalars[cl.TAU_LIMIT],
+            vectors[cl.INTEGRAL_LIMIT], config.dt,
+        )  # fmt: skip
         self._governor_limits = np.array([
             kc.max_ee_speed, kc.max_ee_rate, kc.reach_margin, math.radians(vc.psi_s_deg),
             math.radians(kc.psi_margin_deg), *kc.tracking_band, *kc.tracking_band_angle, *kc.singularity_band,
@@ -510,20 +520,28 @@ class Simulation:
         # the estimates are the model's terms at the true current at the vehicle, scaled (thesis 4.2); the
         # controller knows v_c, not how it changes
         vc = self._telemetry.current  # the record of this state holds v_c at the vehicle (Simulation.current)
-        out = smc.control(m, self._data, cfg.smc, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, vc, st.z, cfg.dt)
+        # smc.control's kernel (eq. 3.28), called as closed_loop.plant calls it
+        out, saturated = np.empty((8, m.nv)), np.empty(m.nv, dtype=np.bool_)
+        chain, body, MA, env, MRB, _ = self._model_arrays
+        args = (
+            *self._smc_gains, st.z, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, chain, body, MA, env, flow_of(vc), MRB,
+            *self._smc_settings, out, saturated,
+        )  # fmt: skip
+        smc._control(*args)
+        tau, z = out[4], out[7]  # the rows of smc.control's SMCOutput.tau and .z
         if cut:
-            out = out._replace(tau=np.zeros_like(out.tau), saturated=np.zeros_like(out.saturated), z=st.z)
+            tau, saturated, z = np.zeros_like(tau), np.zeros_like(saturated), st.z
         if m.thrusters is None:
-            tau, saturated, thrust, thrust_saturated = out.tau, out.saturated, st.thrust, self._no_thrust_saturation
+            thrust, thrust_saturated = st.thrust, self._no_thrust_saturation
         else:
-            tau, saturated, thrust, thrust_saturated = self._actuate(m.thrusters, out.tau, out.saturated, st.thrust)
+            tau, saturated, thrust, thrust_saturated = self._actuate(m.thrusters, tau, saturated, st.thrust)
         water, uniform = self._water.advance(st.current)
         xi_next, zeta_next = integrate(m, st.xi, st.zeta, tau, uniform, cfg.dt, profile=self._water.profile)
         zeta_free = zeta_next.copy()
         stop = reference.clamp_joints(xi_next, zeta_next, m.q_min, m.q_max)
         if np.count_nonzero(stop):
             zeta_next = self._stopped(xi_next, zeta_free, zeta_next)
-        return PlantStep(tau, saturated, xi_next, zeta_next, stop, out.z, thrust, thrust_saturated, water)
+        return PlantStep(tau, saturated, xi_next, zeta_next, stop, z, thrust, thrust_saturated, water)
 
     def _stopped(self, xi: np.ndarray, zeta_free: np.ndarray, zeta_clamped: np.ndarray) -> np.ndarray:
         """The velocity after the joints' hard stop: ``zeta_clamped`` and the impulse (:func:`hard_stop_impulse`)."""

@@ -226,6 +226,8 @@ class Water:
 
     def velocity(self, state: WaterState, z: float) -> np.ndarray:
         """v_c in F_0 [m/s] at a vehicle at height z [m] (F_0, z up), (3,)."""
+        if self.profile.shape[0] == 0:  # flow's arithmetic without a profile: u + 0 * 0 (a -0.0 becomes 0.0)
+            return self._uniform_velocity(state) + 0.0
         out = np.empty((3, 3))
         uniform = np.zeros((2, 3))
         uniform[0] = self._uniform_velocity(state)
