@@ -619,7 +619,7 @@ class Workspace:
 
     def distance_to_boundary(self, p: Any) -> float:
         """Unsigned distance from p (3,) in F_b to the boundary of W_s [m]."""
-        A = _as_points(_as_point(p, "distance_to_boundary")[None, :], "distance_to_boundary")
+        A = _as_point(p, "distance_to_boundary")[None, :].copy()  # a writeable C array, as _as_points gives
         return float(unsigned_distance_many(A, self.vertices, self.faces, *self._bvh)[0])
 
     def signed_distance_many(self, P: Any) -> np.ndarray:
