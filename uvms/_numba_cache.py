@@ -117,8 +117,7 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     from uvms import kinematics
     from uvms.control import redundancy
     from uvms.control.config import ControlConfig
-    from uvms.dynamics import bodies, total
-    from uvms.integrator import integrate
+    from uvms.dynamics import bodies
     from uvms.model import load_model
     from uvms.simulation import EEPoses, Simulation, _workspace
 
@@ -135,12 +134,9 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     end = time.monotonic() + wait
     while not cached(bodies.terms) and time.monotonic() < end:
         time.sleep(0.2)
-    sim = Simulation(model, config)
+    sim = Simulation(model, config)  # and the vehicle's mass matrix
     st = sim.state()
-    xi, zeta, tau, current = model.xi0.copy(), np.zeros(model.nv), np.zeros(model.nv), np.array([0.4, 0.1, 0.0])
-    integrate(model, xi, zeta, tau, current, 0.008)
-    total.mass_matrix(model, data, xi)
-    total.dynamics_terms(model, data, xi, zeta, current)
-    total.forward_dynamics(model, data, xi, zeta, tau, current)
+    # the SMC and the plant as the server's step calls them (total.dynamics_terms and forward_dynamics,
+    # warmed here before, are not called by the server: 3 s of this process's time)
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
     sys.stdout.flush()
