@@ -113,14 +113,14 @@ def plant(
         est = np.empty((3, 3))
         water.flow(field, profile, 0.0, xi[2], 0.0, est)
         est[1:] = 0.0
-        out = np.empty((8, nv))
+        out = np.empty((smc.OUT_ROWS, nv))
         smc._control(
             smc_scalars[LAM], smc_scalars[ATTITUDE], Kq, smc_vectors[KI], z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
             chain, body, MA, env, est, MRB, smc_scalars[SCALE], smc_vectors[KD], smc_vectors[KS], smc_scalars[EPSILON],
             smc_scalars[TAU_LIMIT], smc_vectors[INTEGRAL_LIMIT], dt, out, saturated,
         )  # fmt: skip
-        tau[:] = out[4]
-        z_next[:] = out[7]
+        tau[:] = out[smc.OUT_TAU]
+        z_next[:] = out[smc.OUT_Z_NEXT]
         status = rk4(chain, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, stiffness[0], stiffness[1],
                      xi_next, zeta_next)  # fmt: skip
         if status < 0:

@@ -521,14 +521,14 @@ class Simulation:
         # controller knows v_c, not how it changes
         vc = self._telemetry.current  # the record of this state holds v_c at the vehicle (Simulation.current)
         # smc.control's kernel (eq. 3.28), called as closed_loop.plant calls it
-        out, saturated = np.empty((8, m.nv)), np.empty(m.nv, dtype=np.bool_)
+        out, saturated = np.empty((smc.OUT_ROWS, m.nv)), np.empty(m.nv, dtype=np.bool_)
         chain, body, MA, env, MRB, _ = self._model_arrays
         args = (
             *self._smc_gains, st.z, st.xi, st.zeta, st.xi_d, zeta_d, zeta_d_dot, chain, body, MA, env, flow_of(vc), MRB,
             *self._smc_settings, out, saturated,
         )  # fmt: skip
         smc._control(*args)
-        tau, z = out[4], out[7]  # the rows of smc.control's SMCOutput.tau and .z
+        tau, z = out[smc.OUT_TAU], out[smc.OUT_Z_NEXT]
         if cut:
             tau, saturated, z = np.zeros_like(tau), np.zeros_like(saturated), st.z
         if m.thrusters is None:

@@ -189,7 +189,7 @@ def control(
     z = np.zeros(nv) if z is None else z
     # every term in one compiled call (``data`` is not needed: the library's (model, data) signature)
     lam, c, epsilon, limit, *scale = law_scalars(gains)
-    out = np.empty((8, nv))  # zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next
+    out = np.empty((OUT_ROWS, nv))
     saturated = np.empty(nv, dtype=np.bool_)
     eta_err = _control(
         lam, c, gains.Kq, gains.Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot,
@@ -209,6 +209,10 @@ def law_scalars(gains: SMCConfig) -> list[float]:
     k = gains.estimate_scale
     limit = np.inf if gains.tau_limit is None else gains.tau_limit
     return [gains.lam, gains.c, gains.boundary_layer, limit, k.M, k.C, k.D, k.N, k.Xi]
+
+
+# :func:`_control`'s output rows: zeta_s, zeta_s_dot, e, z_dot, tau, tau_raw, s, z_next (its first two lines)
+OUT_ROWS, OUT_TAU, OUT_Z_NEXT = 8, 4, 7
 
 
 @njit(cache=True)
