@@ -40,8 +40,9 @@ def build_services(
     if loop is None:
         phase("starting the simulation loop process")
         loop = LoopProcess(
-            settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper
-        )
+            settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper,
+            priority=settings.priority,
+        )  # fmt: skip
         loop.start()
     loop.report_to(phase, watch)
     try:

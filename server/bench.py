@@ -425,6 +425,8 @@ def _viewer(url: str) -> Iterator[None]:
 def _one(
     period: float, subscribers: int, goal_ms: float, duration: float, root: str | None = None, viewed: bool = False
 ) -> list[str]:
+    import httpx
+
     with tempfile.TemporaryDirectory(prefix="uvms-bench-") as runs_dir:
         proc, base, scene = _start_server(period, runs_dir, root)
         try:
@@ -432,6 +434,7 @@ def _one(
             with _viewer(scene) if viewed else contextlib.nullcontext():
                 r = asyncio.run(_load(base, duration, subscribers))
             memory = _memory(proc.pid)
+            scheduling = httpx.get(f"{base}/api/health", timeout=30.0).json().get("priority") or "not reported"
         finally:
             proc.terminate()
             proc.wait(30)
@@ -465,6 +468,7 @@ def _one(
         f"server {case}: loop {rate:.2f} Hz vs {target:.0f} Hz ({100 * error:.2f} % off, goal <= "
         f"{100 * GOAL_RATE_ERROR:.0f} %: {ok}), {overruns} overruns in {wall:.0f} s; tick p50 "
         f"{after['loop']['tick_p50_ms']:.2f} ms, p99 {after['loop']['tick_p99_ms']:.2f} ms; {memory}",
+        f"server {case}: scheduling priority (server.priority): {scheduling}",
     ]
     return lines
 

@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from server.priority import Priority, set_priority
 from server.views import ModelView, WorkspaceView
 
 if TYPE_CHECKING:
@@ -268,12 +269,14 @@ def _prebuilt(model_file: str | Path | None, dt: float) -> Any:
 
 def serve_loop(
     commands: Connection, states: Connection, model_file: str | Path | None, dt: float, deadman: float,
-    compile_helper: bool = True,
+    compile_helper: bool = True, priority: Priority = "normal",
 ) -> None:  # fmt: skip
     """The loop process's body: build the simulation, run the loop, obey the server until ``quit`` or its end.
 
     With ``compile_helper``, a first start compiles the plant's kernels in a helper process
-    meanwhile (:func:`_start_helper`): this process has numba loaded, the server's has not.
+    meanwhile (:func:`_start_helper`): this process has numba loaded, the server's has not. The
+    process takes its scheduling ``priority`` (``server.priority``) once built: compiling at a
+    real-time priority would starve the server's own start.
     """
     from server.channel import CommandChannel
     from server.loop import RealTimeLoop
@@ -299,6 +302,7 @@ def serve_loop(
     finally:
         if helper is not None and helper.poll() is None:  # what it has not compiled yet, this process has
             helper.terminate()
+    scheduled = set_priority(priority)  # before the loop's threads start: they inherit it
     publisher = _Publisher(loop, cache, outbox)
     loop.on_publish(publisher.wake.set)
     publisher.start()
@@ -308,7 +312,7 @@ def serve_loop(
     loop.start()
     # the model goes once, as a view (server.views): the server's process draws it and sizes the
     # settings with it, and neither builds nor unpickles a model (its pinocchio model, its kernels)
-    outbox.send(("ready", loop.started, simulation.config, ModelView.of(simulation.model)))
+    outbox.send(("ready", loop.started, simulation.config, ModelView.of(simulation.model), scheduled))
 
     try:
         while True:
@@ -325,6 +329,9 @@ def serve_loop(
                 loop.set_estop(True).add_done_callback(publisher.answer_to(message[1]))
             elif kind == "do":
                 _, ident, name, args = message
+                if name == "set_speed":  # faster than real time, the loop may never sleep: see server.priority
+                    paced = args[0] is not None and args[0] <= 1.0
+                    outbox.send(("priority", set_priority(priority if paced else "normal")))
                 getattr(loop, name)(*args).add_done_callback(publisher.answer_to(ident))
             elif kind == "quit":
                 break
@@ -392,19 +399,21 @@ class LoopProcess:
         compiling: told of each kernel the loop process compiles (``started(name)``, ``ended()``,
             and ``helper_compiled(name)`` for its helper's: a :class:`server.startup.KernelWatch`).
         compile_helper: a first start compiles the plant's kernels in a helper process meanwhile.
+        priority: the scheduling priority the loop process asks for once built (``server.priority``).
         spawn: the loop process is a fresh interpreter of its own, not a fork of the fork server
             (:func:`_context`): for a process that starts one loop only, as ``uvms serve``.
     """
 
     def __init__(
         self, model_file: str | Path | None, dt: float, deadman: float, phase: Callable[[str], None] | None = None,
-        compiling: Any = None, compile_helper: bool = True, spawn: bool = False,
+        compiling: Any = None, compile_helper: bool = True, priority: Priority = "normal", spawn: bool = False,
     ) -> None:  # fmt: skip
         ctx = _context(spawn)
         self._commands_in, self._commands = ctx.Pipe(duplex=False)
         self._states, self._states_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
-            target=serve_loop, args=(self._commands_in, self._states_out, model_file, dt, deadman, compile_helper),
+            target=serve_loop,
+            args=(self._commands_in, self._states_out, model_file, dt, deadman, compile_helper, priority),
             name="uvms-loop", daemon=True,
         )  # fmt: skip
         self._send_lock = threading.Lock()
@@ -423,6 +432,7 @@ class LoopProcess:
         self._snapshot: Snapshot | None = None
         self.config: Any = None  # the settings in force in the loop (a ControlConfig, after start)
         self.model: ModelView | None = None  # the loop's model (after start)
+        self.priority = ""  # the scheduling priority the loop process got, in words (after start)
         self.started = 0.0  # the loop's wall-clock origin of the states [perf_counter s]
         self._phase: Callable[[str], None] | None = None
         self._compiling: Any = None
@@ -625,13 +635,15 @@ class LoopProcess:
                     future.set_result(snap)  # type: ignore[arg-type]
         elif kind == "workspace":
             self._workspace = message[1]
+        elif kind == "priority":
+            self.priority = message[1]
         elif kind in _PROGRESS:
             if self._phase is None:
                 self._unreported.append(message)
             else:
                 self._progress(message)
         elif kind == "ready":
-            _, self.started, self.config, self.model = message
+            _, self.started, self.config, self.model, self.priority = message
             self._ready.set()
         elif kind == "failed":
             self._failed = message[1]

@@ -9,6 +9,7 @@ import time
 from typing import TYPE_CHECKING
 
 from server.loop_process import LoopProcess
+from server.priority import set_priority
 from server.settings import Settings
 
 if TYPE_CHECKING:
@@ -50,8 +51,9 @@ def serve(args: argparse.Namespace) -> int:
     # process imports the web stack (two cores, two interpreters); spawned, as the only loop
     # process this server starts (no fork server beside it)
     loop = LoopProcess(
-        settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper, spawn=True
-    )
+        settings.model, settings.control_period, settings.deadman, compile_helper=settings.compile_helper,
+        priority=settings.priority, spawn=True,
+    )  # fmt: skip
     loop.start()
     import uvicorn
 
@@ -66,7 +68,10 @@ def serve(args: argparse.Namespace) -> int:
             say(f"uvms serve: 3D scene at http://{settings.host}:{svc.scene.port}/")
         if svc.foxglove is not None:
             say(f"uvms serve: Foxglove at ws://{settings.host}:{svc.foxglove.port} (open a WebSocket connection)")
+        # this process relays the pilot's commands and the states: as prompt as the loop (server.priority)
+        mine = set_priority(settings.priority)
         say(f"uvms serve: ready, the loop runs (started in {time.perf_counter() - began:.1f} s)")
+        say(f"uvms serve: scheduling priority: loop process {loop.priority}; this process {mine}")
 
     config = uvicorn.Config(
         create_app(settings, on_ready=announce, say=say, loop=loop), log_level="warning",

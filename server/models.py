@@ -428,6 +428,11 @@ class Health(Payload):
     scene: bool = Field(description="the viser scene is up")
     viser_port: int | None
     t: float
+    priority: str = Field(
+        default="",
+        description="the scheduling priority of the loop process and of the server's, and why a higher one was "
+        "refused (setting `priority`)",
+    )
     startup: StartupStatus
 
 

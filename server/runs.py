@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from server.models import RunInfo
+from server.priority import drop
 from uvms.scenario import load_scenario
 
 log = logging.getLogger(__name__)
@@ -207,6 +208,7 @@ def execute(
         if os.getppid() != parent:  # the server died before we got here
             return
         _watch_parent(parent)
+    drop()  # the server's real-time priority (server.priority) is not a run's
     os.nice(WORKER_NICENESS)
     db_path = Path(db)
     last = [0.0]

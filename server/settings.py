@@ -21,6 +21,7 @@ from pydantic.fields import FieldInfo
 from pydantic_settings import BaseSettings, EnvSettingsSource, NoDecode, SettingsConfigDict
 from pydantic_settings.sources.utils import parse_env_vars
 
+from server.priority import Priority
 from uvms.errors import ConfigError
 
 ENV_PREFIX = "UVMS_"
@@ -89,6 +90,12 @@ class Settings(BaseSettings):
     )  # fmt: skip
     compile_helper: bool = Field(
         default=True, description="on a first start, compile the plant's kernels in a helper process alongside"
+    )
+    priority: Priority = Field(
+        default="realtime",
+        description="scheduling priority of the loop process (once built) and of uvms serve's own (once the loop "
+        "runs): realtime (SCHED_FIFO), high (nice -10) or normal; a level the OS refuses falls to the next "
+        "(server.priority)",
     )
     foxglove_port: int | None = Field(
         default=None, ge=0, le=65535,

@@ -114,6 +114,12 @@ def make_client(runs_dir: Path, **settings: Any) -> ReadyClient:
     return ReadyClient(create_app(Settings.from_sources(environ={}, **values)), headers=bearer(API_KEY))
 
 
+def privileged() -> bool:
+    """Whether this machine lets a process take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit; server.priority)."""
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
 def bearer(credential: str) -> dict[str, str]:
     """The Authorization header carrying ``credential``."""
     return {"Authorization": f"Bearer {credential}"}

@@ -568,6 +568,10 @@
       const wanted = new URLSearchParams(location.search).get("scene") !== "0";
       if (h.viser_port && wanted) $("scene").src = `${location.protocol}//${location.hostname}:${h.viser_port}/`;
       else $("scene-off").classList.remove("hidden");
+      // refused a higher priority, the loop waits behind a busy browser (server.priority): say so once
+      if (h.priority && h.priority.includes("refused")) {
+        say(`Scheduling: ${h.priority}. A busy machine can delay the loop (README: the priority setting).`, "warn-text");
+      }
     } catch (_) { $("scene-off").classList.remove("hidden"); }
     try {
       const c = await api("GET", "/api/control/settings");

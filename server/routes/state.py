@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import Response
 
+from server import priority as scheduling
 from server.models import Health, StateSnapshot, TelemetryFields
 from server.services import STARTING, Services, services, ws_services
 from server.state import Subscription
@@ -37,6 +38,7 @@ def health(request: Request) -> Health:
         scene=svc.scene is not None,
         viser_port=svc.scene.port if svc.scene is not None else None,
         t=svc.loop.snapshot.telemetry.t,
+        priority=f"loop process {svc.loop.priority}; server {scheduling.current}",
         startup=startup.status(),
     )
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import json
+import os
 import signal
 import sys
 import time
@@ -12,7 +13,7 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from test_server_helpers import Served, served
+from test_server_helpers import Served, bearer, privileged, served
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
@@ -98,6 +99,35 @@ def test_the_servers_process_runs_no_kernel_and_no_pinocchio(server: Served) -> 
     in_loop = _libraries(loop)
     assert any("llvmlite" in lib for lib in in_loop), in_loop  # it runs the kernels
     assert not [lib for lib in in_loop if "pinocchio" in lib], in_loop
+
+
+def _policies(pid: int) -> set[int]:
+    """The scheduling policies of a process's threads (Linux)."""
+    return {os.sched_getscheduler(int(tid)) for tid in os.listdir(f"/proc/{pid}/task")}
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO and /proc are Linux's")
+def test_serve_runs_its_loop_and_itself_at_a_real_time_priority_unless_faster(server: Served) -> None:
+    http = httpx.Client(base_url=server.base, timeout=30.0)
+    (loop,) = [pid for pid, role in _server_tree(server.proc.pid).items() if role == "loop process"]
+    said = http.get("/api/health").json()["priority"]
+    if not privileged():
+        assert said.startswith("loop process normal; realtime refused") and "; server normal; realtime refused" in said
+        return
+    assert said == "loop process realtime (SCHED_FIFO 10); server realtime (SCHED_FIFO 10)"
+    assert "scheduling priority: loop process realtime (SCHED_FIFO 10); this process realtime" in "".join(server.output)
+    assert _policies(loop) == _policies(server.proc.pid) == {os.SCHED_FIFO}
+    pilot = bearer(http.post("/api/teleop/claim", json={"pilot": "test"}).json()["token"])
+    try:
+        # faster than real time the loop may never sleep: it yields the priority, and takes it back at 1
+        for factor, policy, words in (("max", os.SCHED_OTHER, "normal"), (4.0, os.SCHED_OTHER, "normal"),
+                                      (1.0, os.SCHED_FIFO, "realtime (SCHED_FIFO 10)")):  # fmt: skip
+            assert http.put("/api/sim/speed", json={"factor": factor}, headers=pilot).status_code == 200
+            assert _policies(loop) == {policy}, factor
+            assert http.get("/api/health").json()["priority"].startswith(f"loop process {words}; server realtime")
+    finally:
+        http.put("/api/sim/speed", json={"factor": 1.0}, headers=pilot)
+        http.post("/api/teleop/release", headers=pilot)
 
 
 def test_serve_stops_cleanly_on_interrupt(server: Served) -> None:

@@ -1,0 +1,89 @@
+"""The server's scheduling priority (server.priority), each case in a fresh interpreter: never this test process's."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from test_server_helpers import privileged
+
+# In the child: a thread started before the change and one after, then what each thread runs at.
+_PROBE = """
+import json, os, threading
+from server import priority
+if UNPRIVILEGED and os.geteuid() == 0:
+    os.setuid(65534)  # nobody: the capabilities go with root
+threads = lambda: sorted(int(t) for t in os.listdir("/proc/self/task"))
+seen = lambda: {str(t): [os.sched_getscheduler(t), os.getpriority(os.PRIO_PROCESS, t)] for t in threads()}
+stop = threading.Event()
+threading.Thread(target=stop.wait, daemon=True).start()
+out = {"start": seen()}
+for level in LEVELS:
+    out[level] = [priority.set_priority(level), priority.current]
+    threading.Thread(target=stop.wait, daemon=True).start()
+    out[level].append(seen())
+print(json.dumps(out))
+"""
+
+
+def _run(levels: tuple[str, ...], unprivileged: bool = False) -> dict:
+    code = f"LEVELS, UNPRIVILEGED = {levels!r}, {unprivileged!r}\n" + _PROBE
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.splitlines()[0])
+
+
+needs_linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO and /proc are Linux's")
+
+
+@needs_linux
+def test_each_level_moves_every_thread_and_normal_goes_back() -> None:
+    if not privileged():
+        pytest.skip("this machine grants no real-time priority")
+    out = _run(("realtime", "high", "normal"))
+    start = set(out["start"])
+    said, current, threads = out["realtime"]
+    assert said == current == "realtime (SCHED_FIFO 10)"
+    assert {p for p, _ in threads.values()} == {os.SCHED_FIFO} and start < set(threads)  # the later thread too
+    said, _, threads = out["high"]
+    assert said == "high (nice -10)" and {tuple(v) for v in threads.values()} == {(os.SCHED_OTHER, -10)}
+    said, _, threads = out["normal"]
+    assert said == "normal" and {tuple(v) for v in threads.values()} == {(os.SCHED_OTHER, 0)}
+
+
+@needs_linux
+def test_a_refused_level_falls_to_the_next_and_says_why() -> None:
+    if os.geteuid() != 0 and privileged():
+        pytest.skip("this user may take a real-time priority: nothing is refused")
+    out = _run(("realtime",), unprivileged=True)  # as root (the CI's container), the child becomes nobody
+    said, current, threads = out["realtime"]
+    assert said == current
+    assert said.startswith("normal; realtime refused: ") and "high refused: " in said, said
+    assert {p for p, _ in threads.values()} == {os.SCHED_OTHER}
+
+
+@needs_linux
+def test_a_child_process_drops_the_inherited_priority() -> None:
+    if not privileged():
+        pytest.skip("this machine grants no real-time priority")
+    child = (
+        "import os, subprocess, sys\n"
+        "code = 'import os; from server.priority import drop; a = os.sched_getscheduler(0); drop(); "
+        "print(a, os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0))'\n"
+        "print(subprocess.run([sys.executable, '-c', code], capture_output=True, text=True).stdout)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", "from server import priority; priority.set_priority('realtime'); priority.set_priority("
+         "'high'); priority.set_priority('realtime')\n" + child],
+        capture_output=True, text=True, timeout=60, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    inherited, after, niceness = (int(x) for x in done.stdout.split())
+    assert inherited == os.SCHED_FIFO  # what a run's worker gets from the server
+    assert (after, niceness) == (os.SCHED_OTHER, 0)
