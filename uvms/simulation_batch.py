@@ -69,8 +69,9 @@ class SimulationBatch:
         st = self._sim.state()
         self._a: dict[str, np.ndarray] = {}
         self._allocate(st)
-        self._trip = [""] * self.n
-        self._diverged = [""] * self.n
+        # why each holds, and why each blew up ("" = not): object arrays, so a step tests them at once
+        self._trip = np.full(self.n, "", dtype=object)
+        self._diverged = np.full(self.n, "", dtype=object)
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
@@ -156,8 +157,8 @@ class SimulationBatch:
         R_0b = np.array([rotation_matrix(Q) for Q in old["xi_d"][:, 3:7]]) if frame == "world" else None
         V_in = tool_twists(raw, frame, R_0b, old["poses"][:, 2, 0:3, 0:3], limits)[0]
         moving = V_in.any(axis=1)
-        tripped = np.array([bool(t) for t in self._trip])
-        blown = np.array([d != "" for d in self._diverged])
+        tripped = self._trip != ""
+        blown = self._diverged != ""
         rare = self.estop | (tripped & ~moving) | blown
         if m.thrusters is not None:
             rare[:] = True
@@ -204,15 +205,16 @@ class SimulationBatch:
                     sim._watchdog_limits, new["pq_cmd"][k, 0:3], new["poses"][k, 1], new["xi"][k], new["xi_d"][k],
                     new["zeta"][k], checks[k],
                 )  # fmt: skip
-        new["t"][active] = old["t"][active] + self.config.dt
-        new["limit_flags"][active] = cases[active, 0]
-        new["event_cases"][active] = cases[active, 1:3]
-        new["event_flags"][active] = cases[active, 3:5] != 0
-        new["thrust"][active] = old["thrust"][active]
-        new["holding"][active] = False
-        new["actuators_off"][active] = False
-        for k in np.flatnonzero(active).tolist():
-            self._trip[k] = ""
+        # every UVMS flew in the common case: a slice then, cheaper than a mask (the same rows)
+        sel = slice(None) if active.all() else active
+        new["t"][sel] = old["t"][sel] + self.config.dt
+        new["limit_flags"][sel] = cases[sel, 0]
+        new["event_cases"][sel] = cases[sel, 1:3]
+        new["event_flags"][sel] = cases[sel, 3:5] != 0
+        new["thrust"][sel] = old["thrust"][sel]
+        new["holding"][sel] = False
+        new["actuators_off"][sel] = False
+        self._trip[sel] = ""
         for k in np.flatnonzero(active & (check >= 0)).tolist():
             self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
@@ -279,9 +281,9 @@ class SimulationBatch:
     @property
     def trip(self) -> list[str]:
         """What holds each UVMS ('' = nothing; as ``LoopState.trip``)."""
-        return list(self._trip)
+        return self._trip.tolist()
 
     @property
     def diverged(self) -> list[str]:
         """Why a UVMS's plant blew up ('' = it did not); such a UVMS waits for :meth:`reset`."""
-        return list(self._diverged)
+        return self._diverged.tolist()
