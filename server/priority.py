@@ -17,7 +17,8 @@ Levels, each tried after the one above is refused:
   from freezing the machine. The paced loop and the web server sleep most of each period, so the
   priority buys promptness, not CPU time;
 * ``high``: niceness :data:`HIGH_NICENESS` (Unix; needs root, CAP_SYS_NICE or a ``nice`` limit).
-  Measured on the viewed cases it kept the loop's rate but not the latency;
+  For the server's process (the loop's at realtime) it did not bring the viewed cases' latency
+  down: a p99 of 39 and 53 ms at 8 and 2 ms, against 13 and 7 ms at realtime (one run each);
 * ``normal``: the normal policy at the niceness the process started with.
 
 Every thread of the process is moved (Linux schedules threads, not processes), and threads
@@ -32,8 +33,10 @@ of 1 or less, whose ticks use at most their real-time share of the CPU.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
+from collections.abc import Callable
 from typing import Literal
 
 Priority = Literal["realtime", "high", "normal"]
@@ -53,6 +56,13 @@ def _threads() -> list[int]:
         return [os.getpid()]
 
 
+def _each_thread(move: Callable[[int], None]) -> None:
+    """``move`` every thread of this process; one that ended meanwhile (a worker thread's idle exit) is skipped."""
+    for tid in _threads():
+        with contextlib.suppress(ProcessLookupError):
+            move(tid)
+
+
 def _policy(tid: int, niceness: int | None) -> None:
     """The normal policy for thread ``tid`` (a no-op where there is no SCHED_FIFO), then ``niceness`` if given."""
     if hasattr(os, "sched_setscheduler"):
@@ -65,17 +75,14 @@ def _apply(level: Priority) -> str:
     if level == "realtime":
         if not hasattr(os, "sched_setscheduler"):
             raise OSError(f"no SCHED_FIFO on {sys.platform}")
-        for tid in _threads():
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY)))
         return f"realtime (SCHED_FIFO {RT_PRIORITY})"
     if level == "high":
         if not hasattr(os, "setpriority"):
             raise OSError(f"no niceness on {sys.platform}")
-        for tid in _threads():
-            _policy(tid, HIGH_NICENESS)
+        _each_thread(lambda tid: _policy(tid, HIGH_NICENESS))
         return f"high (nice {HIGH_NICENESS})"
-    for tid in _threads():
-        _policy(tid, _started[0] if _started else None)  # back up to the start's niceness: always allowed
+    _each_thread(lambda tid: _policy(tid, _started[0] if _started else None))  # back to the start's niceness
     return "normal"
 
 
@@ -104,5 +111,4 @@ def set_priority(wanted: Priority) -> str:
 def drop() -> None:
     """The normal policy and a niceness of at least 0, for a child process that inherited a raised priority."""
     niceness = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
-    for tid in _threads():
-        _policy(tid, 0 if niceness < 0 else None)
+    _each_thread(lambda tid: _policy(tid, 0 if niceness < 0 else None))
