@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from server.priority import Priority, set_priority
+from server.priority import LoopPriority, Priority
 from server.views import ModelView, WorkspaceView
 
 if TYPE_CHECKING:
@@ -65,6 +65,7 @@ log = logging.getLogger(__name__)
 # A routine state (no news) reaches the server at most this often [s]: subscribers take at most
 # 60 a second, the scene 30, and each forwarded state costs the server's GIL an unpickling.
 ROUTINE_EVERY = 0.004
+LOAD_EVERY = 1.0  # s between the loop process's looks at its ticks' share of the period (server.priority)
 STOP_TIMEOUT = 10.0  # s the loop process may take to end after `quit` before it is terminated
 
 # the fields of a Snapshot that cross the pipe as they are (the telemetry and the W_s go apart)
@@ -302,7 +303,7 @@ def serve_loop(
     finally:
         if helper is not None and helper.poll() is None:  # what it has not compiled yet, this process has
             helper.terminate()
-    scheduled = set_priority(priority)  # before the loop's threads start: they inherit it
+    scheduling = LoopPriority(priority)  # before the loop's threads start: they inherit it
     publisher = _Publisher(loop, cache, outbox)
     loop.on_publish(publisher.wake.set)
     publisher.start()
@@ -312,11 +313,21 @@ def serve_loop(
     loop.start()
     # the model goes once, as a view (server.views): the server's process draws it and sizes the
     # settings with it, and neither builds nor unpickles a model (its pinocchio model, its kernels)
-    outbox.send(("ready", loop.started, simulation.config, ModelView.of(simulation.model), scheduled))
+    outbox.send(("ready", loop.started, simulation.config, ModelView.of(simulation.model), scheduling.said))
 
     try:
+        look = time.monotonic() + LOAD_EVERY
         while True:
+            if time.monotonic() >= look:  # can the loop still sleep between ticks (server.priority)?
+                look = time.monotonic() + LOAD_EVERY
+                stats = loop.stats()
+                if stats.target_rate is not None and stats.rate > 0.0:
+                    said = scheduling.load(stats.tick_p50_ms * 1e-3 * stats.target_rate)
+                    if said is not None:
+                        outbox.send(("priority", said))
             try:
+                if not commands.poll(LOAD_EVERY):
+                    continue
                 message = commands.recv()
             except (EOFError, OSError):  # the server ended without a word: stop too
                 break
@@ -330,8 +341,7 @@ def serve_loop(
             elif kind == "do":
                 _, ident, name, args = message
                 if name == "set_speed":  # faster than real time, the loop may never sleep: see server.priority
-                    paced = args[0] is not None and args[0] <= 1.0
-                    outbox.send(("priority", set_priority(priority if paced else "normal")))
+                    outbox.send(("priority", scheduling.pace(args[0])))
                 getattr(loop, name)(*args).add_done_callback(publisher.answer_to(ident))
             elif kind == "quit":
                 break

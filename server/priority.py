@@ -25,10 +25,13 @@ Every thread of the process is moved (Linux schedules threads, not processes), a
 started later inherit it: the threads of a process take the GIL from one another, and one left at
 the normal priority would hold the GIL, preempted by the browser, while the others wait for it.
 Child processes inherit it too, so those the server starts for work that is not real-time (a
-scenario run's worker) call :func:`drop` first. Faster than real time (``PUT /api/sim/speed``
-above 1, or "max") the loop may never sleep and would keep a core from everything else: the loop
-process then runs at ``normal`` (``server.loop_process``), and takes its priority back at a speed
-of 1 or less, whose ticks use at most their real-time share of the CPU.
+scenario run's worker) call :func:`drop` first.
+
+A paced loop that sleeps between ticks uses at most their share of a core. One that cannot sleep
+would, at a real-time priority, keep a core from everything else: faster than real time
+(``PUT /api/sim/speed`` above 1, or "max"), or with ticks that take most of their period (a slow
+machine, a heavy model, a short period). The loop process then runs at ``normal``
+(:class:`LoopPriority`) and takes the setting's level back once its loop sleeps again.
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ Priority = Literal["realtime", "high", "normal"]
 LEVELS: tuple[Priority, ...] = ("realtime", "high", "normal")
 RT_PRIORITY = 10  # SCHED_FIFO 1-99: above every normal process, below the kernel's and audio's threads (50+)
 HIGH_NICENESS = -10  # nice -20..19: a CFS weight ~9x a niceness 0 program's
+
+# a loop whose ticks take this share of their period (p50) runs at normal, until they take less than the second
+BUSY = (0.8, 0.5)
 
 current = "normal"  # this process's level, in words (set_priority's answer)
 _started: list[int] = []  # the niceness before the first change: the "normal" level
@@ -112,3 +118,37 @@ def drop() -> None:
     """The normal policy and a niceness of at least 0, for a child process that inherited a raised priority."""
     niceness = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
     _each_thread(lambda tid: _policy(tid, 0 if niceness < 0 else None))
+
+
+class LoopPriority:
+    """The loop process's level: ``wanted`` while its loop sleeps between ticks, ``normal`` while it cannot.
+
+    Moves the process to ``wanted`` at once (:attr:`said` says what it got); then :meth:`pace` on
+    each change of the loop's speed and :meth:`load` every second or so.
+    """
+
+    def __init__(self, wanted: Priority) -> None:
+        self.wanted = wanted
+        self._paced = True
+        self._busy = False
+        self.said = set_priority(wanted)
+
+    def pace(self, speed: float | None) -> str:
+        """The loop's new speed (sim s per wall s; None: unpaced); returns the level now, in words."""
+        self._paced = speed is not None and speed <= 1.0
+        return self._apply()
+
+    def load(self, share: float) -> str | None:
+        """The ticks' compute time over their period (p50); the level in words if it changed, else None."""
+        busy = share >= (BUSY[1] if self._busy else BUSY[0])
+        if busy == self._busy:
+            return None
+        self._busy = busy
+        return self._apply()
+
+    def _apply(self) -> str:
+        said = set_priority(self.wanted if self._paced and not self._busy else "normal")
+        if self._busy and self.wanted != "normal":
+            said += f"; {self.wanted} suspended: the ticks take {BUSY[0]:.0%} of their period or more"
+        self.said = said
+        return said

@@ -87,3 +87,31 @@ def test_a_child_process_drops_the_inherited_priority() -> None:
     inherited, after, niceness = (int(x) for x in done.stdout.split())
     assert inherited == os.SCHED_FIFO  # what a run's worker gets from the server
     assert (after, niceness) == (os.SCHED_OTHER, 0)
+
+
+@needs_linux
+def test_a_loop_that_cannot_sleep_runs_at_normal_until_it_can() -> None:
+    if not privileged():
+        pytest.skip("this machine grants no real-time priority")
+    code = (
+        "import json, os\n"
+        "from server.priority import LoopPriority\n"
+        "p = LoopPriority('realtime')\n"
+        "out = [[p.said, os.sched_getscheduler(0)]]\n"
+        "for share in (0.7, 0.85, 0.6, 0.4):\n"  # the ticks' share of their period: drop at 0.8, back below 0.5
+        "    out.append([p.load(share), os.sched_getscheduler(0)])\n"
+        "for speed in (2.0, None, 1.0, 0.5):\n"
+        "    out.append([p.pace(speed), os.sched_getscheduler(0)])\n"
+        "print(json.dumps(out))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    rt, fifo, other = "realtime (SCHED_FIFO 10)", os.SCHED_FIFO, os.SCHED_OTHER
+    suspended = "normal; realtime suspended: the ticks take 80% of their period or more"
+    assert json.loads(done.stdout) == [
+        [rt, fifo], [None, fifo], [suspended, other], [None, other], [rt, fifo],
+        ["normal", other], ["normal", other], [rt, fifo], [rt, fifo],
+    ]  # fmt: skip
