@@ -38,11 +38,13 @@ class Served:
 
 @contextmanager
 def served(
-    runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, ...] = (), ready: bool = True
-) -> Iterator[Served]:
+    runs_dir: Path, env: dict[str, str] | None = None, args: tuple[str, ...] = (), ready: bool = True,
+    prefix: tuple[str, ...] = (),
+) -> Iterator[Served]:  # fmt: skip
     """Start ``uvms serve`` on free loopback ports; stop it (if still running) on exit.
 
-    ``env`` adds environment variables (``UVMS_API_KEY``, ``UVMS_DEADMAN``, ...), ``args`` flags.
+    ``env`` adds environment variables (``UVMS_API_KEY``, ``UVMS_DEADMAN``, ...), ``args`` flags,
+    ``prefix`` a command it runs under (``setpriv ...``).
     With ``ready`` it returns once the loop runs (the scene's port is then known too), else as
     soon as the URL is printed (``viser_port`` is then 0).
     """
@@ -51,7 +53,7 @@ def served(
     environ = {**os.environ, "UVMS_RUNS_DIR": str(runs_dir), "PYTHONUNBUFFERED": "1", **(env or {})}
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", "0", "--viser-port", "0"]
     proc = subprocess.Popen(
-        [*cmd, *args], cwd=ROOT, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [*prefix, *cmd, *args], cwd=ROOT, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     assert proc.stdout is not None
     base, viser_port, up, seen = None, None, False, []

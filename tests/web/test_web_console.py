@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 import httpx
 import pytest
-from test_server_helpers import WAIT, served
+from test_server_helpers import WAIT, privileged, served
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
@@ -426,3 +427,20 @@ def test_water_panel_sets_the_current_and_names_a_bad_field(console: tuple[Any, 
     assert http.get("/api/environment/current").json()["velocity"] == [0.4, 0.1, 0.0]
     # the one error the browser logs is the refusal asked for
     assert [e for e in errors if "422" not in e] == [] and len(errors) == 1
+
+
+def test_a_refused_priority_is_shown_to_the_pilot(browser: Any, tmp_path: Path) -> None:
+    # as most users run it: without the right to a real-time priority (here: CAP_SYS_NICE dropped)
+    unprivileged = ("setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice") if privileged() else ()
+    if unprivileged and shutil.which("setpriv") is None:
+        pytest.skip("needs setpriv to run the server without the right to a real-time priority")
+    with served(tmp_path, prefix=unprivileged) as run:
+        said = httpx.get(f"{run.base}/api/health", timeout=WAIT).json()["priority"]
+        assert said.startswith("loop process normal; realtime refused: "), said
+        assert "; server normal; realtime refused: " in said, said
+        page = browser.new_page(viewport={"width": 1280, "height": 720})
+        page.goto(run.base + "/?scene=0")
+        page.wait_for_selector("#link.ok", timeout=WAIT * 1000)
+        _wait_for("the priority warning", lambda: "realtime refused" in page.inner_text("#message"))
+        assert f"Scheduling: {said}." in page.inner_text("#message")
+        page.close()

@@ -52,7 +52,8 @@ def test_scene_shows_the_urdf_hull_from_behind(scene_page: Any, tmp_path: Path) 
     png = tmp_path / "scene.png"
     end = time.monotonic() + WAIT
     while True:  # the scene fades in: look until the hull shows (or give up after WAIT)
-        scene_page.screenshot(path=str(png))
+        # a software-rendered frame on a shared CI machine may take longer than playwright's 30 s
+        scene_page.screenshot(path=str(png), timeout=WAIT * 1000)
         rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)[150:, :SCENE_WIDTH]
         r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
         yellow = (r - b > 50) & (g - b > 40) & (r > 120)
