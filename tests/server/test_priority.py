@@ -29,23 +29,27 @@ print(json.dumps(out))
 """
 
 
-def _run(levels: tuple[str, ...], unprivileged: bool = False) -> dict:
-    code = f"LEVELS, UNPRIVILEGED = {levels!r}, {unprivileged!r}\n" + _PROBE
+def _child(code: str) -> str:
+    """What ``code`` prints, run in a fresh interpreter (it must succeed)."""
     done = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.splitlines()[0])
+    return done.stdout
+
+
+def _run(levels: tuple[str, ...], unprivileged: bool = False) -> dict:
+    return json.loads(_child(f"LEVELS, UNPRIVILEGED = {levels!r}, {unprivileged!r}\n" + _PROBE).splitlines()[0])
 
 
 needs_linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO and /proc are Linux's")
+needs_rt = pytest.mark.skipif(not privileged(), reason="this machine grants no real-time priority")
 
 
 @needs_linux
+@needs_rt
 def test_each_level_moves_every_thread_and_normal_goes_back() -> None:
-    if not privileged():
-        pytest.skip("this machine grants no real-time priority")
     out = _run(("realtime", "high", "normal"))
     start = set(out["start"])
     said, current, threads = out["realtime"]
@@ -69,30 +73,28 @@ def test_a_refused_level_falls_to_the_next_and_says_why() -> None:
 
 
 @needs_linux
+@needs_rt
 def test_a_child_process_drops_the_inherited_priority() -> None:
-    if not privileged():
-        pytest.skip("this machine grants no real-time priority")
     child = (
         "import os, subprocess, sys\n"
         "code = 'import os; from server.priority import drop; a = os.sched_getscheduler(0); drop(); "
         "print(a, os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0))'\n"
         "print(subprocess.run([sys.executable, '-c', code], capture_output=True, text=True).stdout)\n"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", "from server import priority; priority.set_priority('realtime'); priority.set_priority("
-         "'high'); priority.set_priority('realtime')\n" + child],
-        capture_output=True, text=True, timeout=60, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    inherited, after, niceness = (int(x) for x in done.stdout.split())
+    # the parent ends at SCHED_FIFO with a niceness of -10, as a server that fell back once and rose again
+    parent = (
+        "from server import priority\n"
+        "for level in ('realtime', 'high', 'realtime'):\n"
+        "    priority.set_priority(level)\n"
+    )
+    inherited, after, niceness = (int(x) for x in _child(parent + child).split())
     assert inherited == os.SCHED_FIFO  # what a run's worker gets from the server
     assert (after, niceness) == (os.SCHED_OTHER, 0)
 
 
 @needs_linux
+@needs_rt
 def test_a_loop_that_cannot_sleep_runs_at_normal_until_it_can() -> None:
-    if not privileged():
-        pytest.skip("this machine grants no real-time priority")
     code = (
         "import json, os\n"
         "from server.priority import LoopPriority\n"
@@ -104,14 +106,10 @@ def test_a_loop_that_cannot_sleep_runs_at_normal_until_it_can() -> None:
         "    out.append([p.pace(speed), os.sched_getscheduler(0)])\n"
         "print(json.dumps(out))\n"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
+    out = json.loads(_child(code))
     rt, fifo, other = "realtime (SCHED_FIFO 10)", os.SCHED_FIFO, os.SCHED_OTHER
     suspended = "normal; realtime suspended: the ticks take 80% of their period or more"
-    assert json.loads(done.stdout) == [
+    assert out == [
         [rt, fifo], [None, fifo], [suspended, other], [None, other], [rt, fifo],
         ["normal", other], ["normal", other], [rt, fifo], [rt, fifo],
     ]  # fmt: skip
