@@ -191,7 +191,7 @@ def loop_cached() -> bool:
     from uvms._numba_cache import cached
     from uvms.control import period, smc
 
-    return plant_cached() and cached(period.kinematic_control, period.resolve_reference, smc._control)
+    return plant_cached() and cached(period.kinematic_control, smc._control)
 
 
 def helper_command(model: str | None) -> list[str]:

@@ -12,6 +12,14 @@ loops are optimised at every level of the nesting. They are explicit loops that 
 to find beyond level 1 (no fastmath, so no level reorders a sum: the same bits at every level),
 and level 1 compiles them in ~20 % less time with no slower code (the figures beside
 ``OPT_LEVEL``). A ``NUMBA_OPT`` the user sets is kept.
+
+For the same reason a kernel that the server's loop calls from one compiled place only (the
+kinematic control's parts, the SMC's, the plant's body pass) is declared ``inline="always"``:
+numba types it once, inside its caller, instead of compiling it as a function of its own whose
+machine code is generated again at every level above it. One process compiling the server's
+kernels cold (``build_simulation``, runs alternating with the code before): 54.3 and 55.7 s
+against 59.9 and 63.0 s, the same bits. A kernel with several compiled callers stays a function
+of its own: inlined, every caller would type it again (``uvms.geometry.so3``).
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ def _derivative(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, s, flow
     return w_max
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _xi_dot(xi, zeta, xi_dot):
     """xi_dot = J_a,s zeta (eq. 2.31): [R_0b v; T_Q(Q) omega; q_dot]."""
     w, x, y, z = xi[3], xi[4], xi[5], xi[6]

@@ -59,7 +59,7 @@ def reasons(flags: int) -> str:
     return _TEXT[flags]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def govern(
     V: np.ndarray,
     R_0b: np.ndarray,

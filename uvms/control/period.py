@@ -203,7 +203,7 @@ def kinematic_control(
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def resolve_reference(
     J: np.ndarray,
     V: np.ndarray,

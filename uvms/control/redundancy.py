@@ -76,7 +76,7 @@ def _weights(q, q_min, q_max, g_prev, w_prev, decay, g, w):
         w[i] = 1.0 + (max(g[i], decayed) if g[i] >= g_prev[i] else decayed)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
     """The smallest singular value of the arm's Jacobian J[:, 6:] and its task direction.
 

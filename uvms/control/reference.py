@@ -75,7 +75,7 @@ def pose_error(pq_cmd: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def clik(
     pq_cmd: np.ndarray, g_ref: np.ndarray, V: np.ndarray, gain: float, e_max: np.ndarray, out_V: np.ndarray
 ) -> bool:

@@ -92,7 +92,7 @@ def virtual_reference(
     return zeta_s, zeta_s_dot, e, z_dot, eta_err
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot):
     R = np.empty((3, 3))
     R_d = np.empty((3, 3))
@@ -141,7 +141,7 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     return eta_err
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _law(terms, zeta, zeta_s, scale, Kd, Ks, epsilon, tau_limit, tau, tau_raw, saturated, s):
     """Eq. 3.28 with sat(s / epsilon) and the per-axis limit; scale = factors of M, C, D, N, Xi.
 
@@ -232,7 +232,7 @@ def _control(
     return eta_err
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _integrate_error(z, z_dot, tau_raw, limit, Ki, bound, dt):
     """Integrate z += z_dot dt with conditional integration and clamping (anti-windup), in place.
 

@@ -213,7 +213,7 @@ def exit_gap(g_be: np.ndarray, V_e: np.ndarray, p_bs: np.ndarray, anticipation: 
     return v_out * v_out / (2.0 * anticipation) if v_out > 0.0 else -1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags, scalars, vectors, dt, out):
     """Compiled body of :func:`command`: writes nu_d into ``out``, updates ``flags``, returns the cases.
 

@@ -126,7 +126,7 @@ def buffers(n_bodies: int, nv: int):
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes, vcb):
     """Shared first half: vehicle rotation, chain, Jacobians, zeta_r, the current term a_c (eq. 2.55'), v_c in F_b."""
     rotation(xi[3:7], R_0b)
@@ -240,7 +240,7 @@ def bias(
     return bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
     """:func:`bias` with its scratch arrays ``buf`` from :func:`buffers` (overwritten).
 
@@ -429,7 +429,7 @@ def _damp(x: np.ndarray, r_cg: np.ndarray, dd: np.ndarray, scratch: np.ndarray, 
     damping.wrench_at_origin(scratch, r_cg, out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def products(dh, body, MA, env, MRB, xi, zeta, flow, u, a, out):
     """The terms of eq. 2.126 as the SMC's law 3.28 uses them: products with vectors, never a matrix.
 
