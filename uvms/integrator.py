@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.dynamics import bodies
 from uvms.dynamics import current as water
 from uvms.dynamics.total import solve_spd_into
@@ -96,8 +97,8 @@ def rk4(dh, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, lam_lin, la
     buf = bodies.buffers(dh.shape[0] + 1, nv)
     L = np.empty((nv, nv))
     y = np.empty(nv)
-    xi_out[:] = xi
-    zeta_out[:] = zeta
+    linalg.put(xi_out, 0, xi)
+    linalg.put(zeta_out, 0, zeta)
     t = 0.0
     n = 0
     while dt - t > 1e-12 * dt:

@@ -7,6 +7,11 @@ system of 12 right-hand sides). The loop's matrices are 3x3 to 6x12, so the kern
 instead, which also leaves numba's BLAS and LAPACK wrappers out of a first start's compilation.
 Sums run over the inner index in order (no fused multiply-add).
 
+The kernels copy an array into a slice of another with :func:`put` and :func:`put_block`, not
+``out[a:b] = x``: numba checks a slice assignment's shapes and formats them into its error
+message, and the string machinery that pulls in cost every process' first compile ~5 s (one such
+assignment in a kernel: 6.3 s to compile it cold, 0.5 s as a loop; measured on this 2-core machine).
+
 Shapes: A (m, k), x (k,), B (k, p); the products return a new array, the factor and the solves
 write into the arrays they are given. Transposes are views (``A.T``): the same loops read them.
 """
@@ -15,6 +20,21 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+
+@njit(cache=True)
+def put(out: np.ndarray, start: int, x: np.ndarray) -> None:
+    """out[start:start + k] = x for a vector x (k,) and a vector out, in place."""
+    for i in range(x.shape[0]):
+        out[start + i] = x[i]
+
+
+@njit(cache=True)
+def put_block(out: np.ndarray, A: np.ndarray) -> None:
+    """out[:m, :k] = A for a matrix A (m, k) and a matrix out, in place."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i, j] = A[i, j]
 
 
 @njit(cache=True)

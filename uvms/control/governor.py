@@ -144,8 +144,8 @@ def govern(
     w_0, lag_w = _wait(linalg.mv(R_0b, w_b), e_rot, limits[7], limits[8])
     if lag_v or lag_w:
         flags |= 8
-    out[0:3] = linalg.mv(R_0e.T, v_0)
-    out[3:6] = linalg.mv(R_0e.T, w_0)
+    linalg.put(out, 0, linalg.mv(R_0e.T, v_0))
+    linalg.put(out, 3, linalg.mv(R_0e.T, w_0))
     return flags
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.control import governor, redundancy, reference, vehicle
 from uvms.geometry.quaternion import rotation, to_rpy
 from uvms.kinematics.dh import body_jacobian, poses
@@ -180,9 +181,9 @@ def kinematic_control(
             depth = unsigned_distance_many(P, ws_V, ws_F, ws_boxes, ws_nodes, ws_order)[0]
         flags = governor.govern(V_in, R_0b_d, g_be_d, p_bs, depth, zeta[0:6], pq_cmd_prev, g_0e, J, governor_limits, V)
     else:
-        V[:] = V_in
+        linalg.put(V, 0, V_in)
     # the CLIK, held to the commanded pose
-    pq_cmd[:] = pq_cmd_prev
+    linalg.put(pq_cmd, 0, pq_cmd_prev)
     V_ref = np.empty(6)
     e_max = np.empty(2)
     e_max[0], e_max[1] = limits[CLIK_POS], limits[CLIK_ANG]
@@ -291,7 +292,7 @@ def resolve_reference(
         if scale_l <= task_scale:
             break
         zeta_cmd, task_scale, k, lo, hi = zeta_l, scale_l, k_l, lo_l, hi_l
-        w[:] = w_locked
+        linalg.put(w, 0, w_locked)
     if limits[FILTER] != 0.0:
         # eq. 3.50 over the period, exact for a zeta_cmd held over it
         for r in range(nv):
@@ -299,10 +300,10 @@ def resolve_reference(
             zeta_d[r] = zeta_cmd[r] + shaping[2, r] * (zeta_d_prev[r] - zeta_cmd[r])
     else:
         # the reference's own rate over the period: a deterministic signal, not a measurement
-        zeta_d[:] = reference.slew(zeta_cmd, zeta_d_prev, shaping[0])
+        linalg.put(zeta_d, 0, reference.slew(zeta_cmd, zeta_d_prev, shaping[0]))
         for r in range(nv):
             zeta_d_dot[r] = (zeta_d[r] - zeta_d_prev[r]) / dt
-    xi_d_next[:] = reference.integrate_reference(xi_d, zeta_d, dt)
+    linalg.put(xi_d_next, 0, reference.integrate_reference(xi_d, zeta_d, dt))
     reference.clamp_joints(xi_d_next, zeta_d, q_lo, q_hi)
     if limits[LEASH] != 0.0:
         reference.leash(xi_d_next, xi, limits[LEASH_POS], limits[LEASH_ANG])

@@ -70,7 +70,7 @@ def update_weights(
 
 @njit(cache=True)
 def _weights(q, q_min, q_max, g_prev, w_prev, decay, g, w):
-    g[:] = np.abs(joint_limit_gradient(q, q_min, q_max))
+    linalg.put(g, 0, np.abs(joint_limit_gradient(q, q_min, q_max)))
     for i in range(q.shape[0]):
         decayed = decay * (w_prev[i] - 1.0)
         w[i] = 1.0 + (max(g[i], decayed) if g[i] >= g_prev[i] else decayed)
@@ -221,7 +221,8 @@ def resolve(
     task = linalg.mv(J_pinv, V)
     # (I - J^+ J) J_v^T nu_d, with J J_v^T = J[:, :6]
     null = -linalg.mv(J_pinv, linalg.mv(J[:, 0:6], nu_d))
-    null[0:6] += nu_d
+    for r in range(6):
+        null[r] += nu_d[r]
     s = 1.0
     binding = -1
     for k in range(task.shape[0]):

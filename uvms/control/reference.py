@@ -44,7 +44,7 @@ def se3_step(pq: np.ndarray, V: np.ndarray, dt: float, out: np.ndarray) -> None:
         S = dt * np.eye(3) + 0.5 * dt**2 * W
     R = np.empty((3, 3))
     quaternion.rotation(pq[3:7], R)
-    out[0:3] = pq[0:3] + linalg.mv(R, linalg.mv(S, v))
+    linalg.put(out, 0, pq[0:3] + linalg.mv(R, linalg.mv(S, v)))
     step = np.empty(4)
     quaternion.exp(w * dt, step)
     quaternion.mul(pq[3:7], step, out[3:7])
@@ -68,7 +68,7 @@ def pose_error(pq_cmd: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     """[R_ref^T (p_cmd - p_ref); log(R_ref^T R_cmd)], the commanded pose seen from the reference, (6,)."""
     R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
     e = np.empty(6)
-    e[0:3] = linalg.mv(R_ref.T, pq_cmd[0:3] - g_ref[0:3, 3])
+    linalg.put(e, 0, linalg.mv(R_ref.T, pq_cmd[0:3] - g_ref[0:3, 3]))
     R_cmd = np.empty((3, 3))
     quaternion.rotation(pq_cmd[3:7], R_cmd)
     so3.log(linalg.mm(R_ref.T, R_cmd), e[3:6])
@@ -100,7 +100,7 @@ def clik(
     if slipped:
         # pq_cmd <- g_ref exp(e) with the decoupled error: p = p_ref + R_ref e_p, R = R_ref exp(e_r)
         R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
-        pq_cmd[0:3] = g_ref[0:3, 3] + linalg.mv(R_ref, e[0:3])
+        linalg.put(pq_cmd, 0, g_ref[0:3, 3] + linalg.mv(R_ref, e[0:3]))
         Q_ref, Q_e = np.empty(4), np.empty(4)
         quaternion.quaternion_of(R_ref, Q_ref)
         quaternion.exp(e[3:6], Q_e)

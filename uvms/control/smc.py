@@ -110,9 +110,9 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     eps_err = Q_err[1:4] / n
     sgn = 1.0 if eta_err >= 0.0 else -1.0
 
-    zeta_s[0:3] = linalg.mv(R_err, v_d) + lam * linalg.mv(R_d.T, x_err)
-    zeta_s[3:6] = linalg.mv(R_err, w_d) + 2.0 * c * sgn * eps_err
-    zeta_s[6:] = zeta_d[6:] + Kq * (xi_d[7:] - xi[7:])
+    linalg.put(zeta_s, 0, linalg.mv(R_err, v_d) + lam * linalg.mv(R_d.T, x_err))
+    linalg.put(zeta_s, 3, linalg.mv(R_err, w_d) + 2.0 * c * sgn * eps_err)
+    linalg.put(zeta_s, 6, zeta_d[6:] + Kq * (xi_d[7:] - xi[7:]))
 
     # rates: R_dot = R w^, R_d_dot = R_d w_d^, so d/dt R_err = -w^ R_err + R_err w_d^
     R_err_dot = -linalg.mm(so3.hat(w), R_err) + linalg.mm(R_err, so3.hat(w_d))
@@ -120,21 +120,25 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
     # eq. 2.12 for Q_err = Q_bar * Q_d: its body rate (in the desired frame) is w_d - R_err^T w
     w_rel = w_d - linalg.mv(R_err.T, w)
     eps_err_dot = 0.5 * (eta_err * w_rel + so3.cross(eps_err, w_rel))
-    zeta_s_dot[0:3] = (
+    linalg.put(
+        zeta_s_dot,
+        0,
         linalg.mv(R_err_dot, v_d)
         + linalg.mv(R_err, zeta_d_dot[0:3])
-        + lam * (-linalg.mv(so3.hat(w_d), linalg.mv(R_d.T, x_err)) + linalg.mv(R_d.T, x_err_dot))
+        + lam * (-linalg.mv(so3.hat(w_d), linalg.mv(R_d.T, x_err)) + linalg.mv(R_d.T, x_err_dot)),
     )
-    zeta_s_dot[3:6] = linalg.mv(R_err_dot, w_d) + linalg.mv(R_err, zeta_d_dot[3:6]) + 2.0 * c * sgn * eps_err_dot
-    zeta_s_dot[6:] = zeta_d_dot[6:] + Kq * (zeta_d[6:] - zeta[6:])
-    e[0:3] = x_err
-    e[3:6] = eps_err
-    e[6:] = xi_d[7:] - xi[7:]
+    linalg.put(
+        zeta_s_dot, 3, linalg.mv(R_err_dot, w_d) + linalg.mv(R_err, zeta_d_dot[3:6]) + 2.0 * c * sgn * eps_err_dot
+    )
+    linalg.put(zeta_s_dot, 6, zeta_d_dot[6:] + Kq * (zeta_d[6:] - zeta[6:]))
+    linalg.put(e, 0, x_err)
+    linalg.put(e, 3, eps_err)
+    linalg.put(e, 6, xi_d[7:] - xi[7:])
     # integral action: z_dot is the error in the units of the proportional terms of eq. 3.22
     # (position error in the desired frame, 2 sign(eta~) eps~, q~), and its rate is exact
-    z_dot[0:3] = linalg.mv(R_d.T, x_err)
-    z_dot[3:6] = 2.0 * sgn * eps_err
-    z_dot[6:] = e[6:]
+    linalg.put(z_dot, 0, linalg.mv(R_d.T, x_err))
+    linalg.put(z_dot, 3, 2.0 * sgn * eps_err)
+    linalg.put(z_dot, 6, e[6:])
     for r in range(zeta.shape[0]):
         zeta_s[r] += Ki[r] * z[r]
         zeta_s_dot[r] += Ki[r] * z_dot[r]
@@ -227,7 +231,7 @@ def _control(
     terms = np.empty((5, zeta.shape[0]))
     bodies.products(dh, body, MA, env, MRB, xi, zeta, flow, zeta_s, zeta_s_dot, terms)
     _law(terms, zeta, zeta_s, scale, Kd, Ks, epsilon, limit, tau, tau_raw, saturated, s)
-    z_next[:] = z
+    linalg.put(z_next, 0, z)
     _integrate_error(z_next, z_dot, tau_raw, limit, Ki, bound, dt)
     return eta_err
 

@@ -246,15 +246,15 @@ def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags,
         flags[0] = False
         lin = 0
     elif (not inside or exit_soon) and away:
-        nu_s[0:3] = follow
+        linalg.put(nu_s, 0, follow)
         flags[0] = True
         lin = 5 if inside else 2
     elif not inside and return_when_idle:
         flags[0] = True
-        nu_s[0:3] = follow + k_lin * p_se
+        linalg.put(nu_s, 0, follow + k_lin * p_se)
         lin = 3
     elif flags[0]:
-        nu_s[0:3] = follow + k_lin * p_se
+        linalg.put(nu_s, 0, follow + k_lin * p_se)
         lin = 3
     else:
         lin = 1

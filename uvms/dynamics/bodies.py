@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.dynamics import added_mass, damping, restoring
 from uvms.geometry.quaternion import rotation
 from uvms.geometry.se3 import motion_cross
@@ -269,7 +270,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
         X[k, 0] = o[1] * z[2] - o[2] * z[1]
         X[k, 1] = o[2] * z[0] - o[0] * z[2]
         X[k, 2] = o[0] * z[1] - o[1] * z[0]
-        X[k, 3:6] = z
+        linalg.put(X[k], 3, z)
     Csum[:, :] = 0.0
     fsum[:] = 0.0
     w_max = 0.0
@@ -329,7 +330,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
                 for c in range(6):
                     Mt[r, c] = Mi[r, c] + MRB[i, r, c]
         else:
-            Mt[:, :] = Mi
+            linalg.put_block(Mt, Mi)
         if i == 0:
             # J_b0 = [I, 0]: the same sums as below (their products with 1 and 0 are exact)
             for r in range(6):

@@ -320,7 +320,7 @@ def ee_poses(chain: np.ndarray, xi: np.ndarray, g_be: np.ndarray, g_0e: np.ndarr
     g_0e[:, :] = 0.0
     g_be[3, 3] = 1.0
     g_0e[3, 3] = 1.0
-    g_be[0:3, 0:3] = R_b[n]
-    g_be[0:3, 3] = p_b[n]
-    g_0e[0:3, 0:3] = linalg.mm(R_0b, R_b[n])
-    g_0e[0:3, 3] = xi[0:3] + linalg.mv(R_0b, p_b[n])
+    linalg.put_block(g_be, R_b[n])
+    linalg.put(g_be[:, 3], 0, p_b[n])
+    linalg.put_block(g_0e, linalg.mm(R_0b, R_b[n]))
+    linalg.put(g_0e[:, 3], 0, xi[0:3] + linalg.mv(R_0b, p_b[n]))
