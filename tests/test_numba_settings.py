@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+import uvms
 from uvms._numba_cache import OPT_LEVEL
 
 PROBE = "import uvms, numba, os; print(int(numba.config.OPT), os.environ['NUMBA_CACHE_DIR'])"
@@ -41,3 +44,38 @@ def test_numba_imported_before_uvms_is_told_the_level(tmp_path):
     code = "import numba; " + PROBE
     opt, _ = _probe(_env(XDG_CACHE_HOME=str(tmp_path)), code)
     assert opt == OPT_LEVEL
+
+
+def _slice_assignments(tree: ast.AST) -> list[ast.stmt]:
+    """Assignments (plain or augmented) into a slice of an array whose value is not a constant."""
+    found = []
+    for node in ast.walk(tree):
+        targets = (
+            node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AugAssign) else []
+        )
+        for target in targets:
+            if not (
+                isinstance(target, ast.Subscript) and any(isinstance(n, ast.Slice) for n in ast.walk(target.slice))
+            ):
+                continue
+            value = node.value.operand if isinstance(node.value, ast.UnaryOp) else node.value
+            constant = isinstance(value, ast.Constant) or (
+                isinstance(value, ast.Attribute) and value.attr in ("nan", "inf")
+            )
+            if not constant:
+                found.append(node)
+    return found
+
+
+def test_no_kernel_assigns_an_array_into_a_slice():
+    """``out[a:b] = x`` in a kernel makes numba compile its shape-error message's string machinery (seconds of
+    every process' first compile, ``uvms.linalg``); the kernels copy with ``linalg.put`` and ``put_block``."""
+    root = Path(uvms.__file__).parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if isinstance(fn, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in fn.decorator_list):
+                found += [f"{path.relative_to(root)}:{s.lineno}: {ast.unparse(s)}" for s in _slice_assignments(fn)]
+    assert not found, "\n".join(found)
+    # and the check sees one
+    assert _slice_assignments(ast.parse("out[0:3] = x\nout[:] = 0.0\nout[:] = np.nan\nout[3:] += y"))[1].lineno == 4

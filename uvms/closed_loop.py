@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from uvms import linalg
 from uvms.control import period, reference, smc, watchdog
 from uvms.dynamics import current as water
 from uvms.integrator import rk4
@@ -100,12 +101,12 @@ def plant(
     nv = zeta.shape[0]
     status = 0
     if mode == KINEMATIC:
-        xi_next[:] = xi_d_next
-        zeta_next[:] = zeta_d
+        linalg.put(xi_next, 0, xi_d_next)
+        linalg.put(zeta_next, 0, zeta_d)
         tau[:] = 0.0
         saturated[:] = False
         stop[:] = False
-        z_next[:] = z
+        linalg.put(z_next, 0, z)
     else:
         # the controller's estimate: v_c at the vehicle now (Water.velocity's arithmetic)
         field = np.zeros((2, 3))
@@ -119,14 +120,14 @@ def plant(
             chain, body, MA, env, est, MRB, smc_scalars[SCALE], smc_vectors[KD], smc_vectors[KS], smc_scalars[EPSILON],
             smc_scalars[TAU_LIMIT], smc_vectors[INTEGRAL_LIMIT], dt, out, saturated,
         )  # fmt: skip
-        tau[:] = out[smc.OUT_TAU]
-        z_next[:] = out[smc.OUT_Z_NEXT]
+        linalg.put(tau, 0, out[smc.OUT_TAU])
+        linalg.put(z_next, 0, out[smc.OUT_Z_NEXT])
         status = rk4(chain, body, MA, env, MRB, xi, zeta, tau, uniform, profile, dt, stiffness[0], stiffness[1],
                      xi_next, zeta_next)  # fmt: skip
         if status < 0:
             return status, -1
-        zeta_free[:] = zeta_next
-        stop[:] = reference.clamp_joints(xi_next, zeta_next, q_min, q_max)
+        linalg.put(zeta_free, 0, zeta_next)
+        linalg.put(stop, 0, reference.clamp_joints(xi_next, zeta_next, q_min, q_max))
     dh.ee_poses(chain, xi_next, poses_next[0], poses_next[1])
     dh.ee_poses(chain, xi_d_next, poses_next[2], poses_next[3])
     check = watchdog._first_violation(watchdog_limits, pq_next[0:3], poses_next[1], xi_next, xi_d_next, zeta_next,

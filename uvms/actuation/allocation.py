@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.actuation.thrusters import ThrusterSet
 
 RCOND = 1e-10  # relative cut-off of the singular values in T_F^+ (T_F loses rank as thrusters saturate)
@@ -66,7 +67,7 @@ def allocate(thrusters: ThrusterSet, tau_v: np.ndarray) -> Allocation:
 @njit(cache=True)
 def _allocate(T, T_pinv, u_min, u_max, tau, u, saturated, wrench):
     n = T.shape[1]
-    u[:] = T_pinv @ tau
+    linalg.put(u, 0, T_pinv @ tau)
     saturated[:] = False
     ratio = np.empty(n)
     for _ in range(n):
@@ -92,4 +93,4 @@ def _allocate(T, T_pinv, u_min, u_max, tau, u, saturated, wrench):
         u[free] = np.linalg.pinv(np.ascontiguousarray(T[:, free]), RCOND) @ rest
     for i in range(n):  # what LIMIT_TOL let through
         u[i] = min(max(u[i], u_min[i]), u_max[i])
-    wrench[:] = T @ u
+    linalg.put(wrench, 0, T @ u)

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
+
 
 @njit(cache=True)
 def triangle_bounds(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +69,7 @@ def build_bvh(V: np.ndarray, F: np.ndarray, leaf_size: int) -> tuple[np.ndarray,
         axis = int(np.argmax(chi - clo))
         seg = order[start:end].copy()
         seg = seg[np.argsort(cent[seg, axis])]
-        order[start:end] = seg
+        linalg.put(order, start, seg)
         mid = (start + end) // 2
         nodes[node] = (count, start, end - start)
         stack[top] = (count, start, mid)

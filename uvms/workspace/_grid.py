@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from uvms import linalg
 from uvms.workspace._bvh import triangle_bounds
 from uvms.workspace._predicates import edge_side, orient3d
 
@@ -177,7 +178,7 @@ def build_grid(
     for col in range(ny * nz):
         seg = col_tris[col_start[col] : col_start[col + 1]]
         order = np.argsort(-thi[seg, 0])
-        col_tris[col_start[col] : col_start[col + 1]] = seg[order]
+        linalg.put(col_tris, col_start[col], seg[order])
 
     # Cells the surface does not touch take the parity of their centre, counted along the
     # column's centre line with the same exact crossing test as the queries.
