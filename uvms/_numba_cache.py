@@ -123,11 +123,11 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     import numpy as np
 
     from uvms import kinematics
-    from uvms.control import redundancy
+    from uvms.control import redundancy, watchdog
     from uvms.control.config import ControlConfig
     from uvms.dynamics import bodies
     from uvms.model import load_model
-    from uvms.simulation import EEPoses, Simulation, _workspace
+    from uvms.simulation import BLOW_UP, EEPoses, Simulation, _workspace
 
     # as the server's Simulation calls them (the same argument types: one compiled signature),
     # without what needs the body terms (the stiffness, the vehicle's mass matrix)
@@ -145,6 +145,10 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     sim = Simulation(model, config)  # and the vehicle's mass matrix
     st = sim.state()
     # the SMC and the plant as the server's step calls them (total.dynamics_terms and forward_dynamics,
-    # warmed here before, are not called by the server: 3 s of this process's time)
+    # warmed here before, are not called by the server: 3 s of this process's time), then the
+    # watchdog's checks as the step and a hold call them: the server comes to them last, after the
+    # kinematic control (cold, two cores: the simulation built in 30.7 and 29.0 s, against 31.4 and 31.8 s)
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
+    watchdog.check(sim._watchdog_limits, st.pq_cmd[0:3], st.poses.g_0e, st.xi, st.xi_d, st.zeta)
+    watchdog.runaway(sim._watchdog_limits, st.zeta, BLOW_UP)
     sys.stdout.flush()
