@@ -96,10 +96,10 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     steps it once, which compiles every kernel in the order a step calls them: the model and its
     body terms (the plant's substep bound), W_s and the poses, the kinematic control, then the SMC
     and the plant. This process leaves the body terms to the server and takes the rest of that
-    order: W_s's distance and the poses (the server's next phase) and the weighted inverse (inside
-    the kinematic control) while the server compiles the body terms; then, once those are in the
-    cache (it waits up to ``wait`` seconds for them), the plant and the SMC, while the server
-    compiles the kinematic control. Measured on two cores (the server's ``build_simulation`` beside
+    order: W_s's distance and the poses (the server's next phase), the weighted inverse, the
+    reference's kernels and the watchdog's checks (inside the kinematic control and after it) while
+    the server compiles the body terms; then, once those are in the cache (it waits up to ``wait``
+    seconds for them), the plant and the SMC, while the server compiles the kinematic control. Measured on two cores (the server's ``build_simulation`` beside
     this helper, ``numba:compile`` events): the simulation was built in 80 s, against 99 s when this
     helper compiled the body terms too and then the plant. Both write into the same cache, and
     whichever process comes second to a kernel loads it from there (at worst both compiled it: never
@@ -123,11 +123,11 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     import numpy as np
 
     from uvms import kinematics
-    from uvms.control import redundancy, watchdog
+    from uvms.control import redundancy, reference, watchdog
     from uvms.control.config import ControlConfig
     from uvms.dynamics import bodies
     from uvms.model import load_model
-    from uvms.simulation import BLOW_UP, EEPoses, Simulation, _workspace
+    from uvms.simulation import BLOW_UP, BRAKE_LEASH, EEPoses, Simulation, _workspace
 
     # as the server's Simulation calls them (the same argument types: one compiled signature),
     # without what needs the body terms (the stiffness, the vehicle's mass matrix)
@@ -139,16 +139,24 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     J = kinematics.ee_jacobian(model, data, model.xi0.copy())
     kc = config.kinematic
     redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
+    # the reference's kernels and the watchdog's checks as a step and a hold call them from Python:
+    # the kinematic control calls the reference's with the same types, so the server loads them
+    # while it compiles that, and it comes to the watchdog last (build_simulation beside this
+    # helper, cold, two cores, runs alternating: 27.8 and 27.1 s against 31.2 and 28.6 s without
+    # them; 31.4 and 31.8 s before the watchdog's)
+    xi, still = model.xi0.copy(), np.zeros(model.nv)
+    xi_d = reference.integrate_reference(xi, still, config.dt)
+    reference.clamp_joints(xi_d, still.copy(), model.q_min + kc.joint_margin, model.q_max - kc.joint_margin)
+    reference.leash(xi_d, xi, *BRAKE_LEASH)
+    limits = watchdog.bounds(config.watchdog)
+    watchdog.check(limits, xi[0:3], EEPoses.at(model, xi, xi_d).g_0e, xi, xi_d, still)
+    watchdog.runaway(limits, still, BLOW_UP)
     end = time.monotonic() + wait
     while not cached(bodies.terms) and time.monotonic() < end:
         time.sleep(0.2)
     sim = Simulation(model, config)  # and the vehicle's mass matrix
     st = sim.state()
     # the SMC and the plant as the server's step calls them (total.dynamics_terms and forward_dynamics,
-    # warmed here before, are not called by the server: 3 s of this process's time), then the
-    # watchdog's checks as the step and a hold call them: the server comes to them last, after the
-    # kinematic control (cold, two cores: the simulation built in 30.7 and 29.0 s, against 31.4 and 31.8 s)
+    # warmed here before, are not called by the server: 3 s of this process's time)
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
-    watchdog.check(sim._watchdog_limits, st.pq_cmd[0:3], st.poses.g_0e, st.xi, st.xi_d, st.zeta)
-    watchdog.runaway(sim._watchdog_limits, st.zeta, BLOW_UP)
     sys.stdout.flush()
