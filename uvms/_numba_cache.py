@@ -99,11 +99,12 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     order: W_s's distance and the poses (the server's next phase), the weighted inverse, the
     reference's kernels and the watchdog's checks (inside the kinematic control and after it) while
     the server compiles the body terms; then, once those are in the cache (it waits up to ``wait``
-    seconds for them), the plant and the SMC, while the server compiles the kinematic control. Measured on two cores (the server's ``build_simulation`` beside
-    this helper, ``numba:compile`` events): the simulation was built in 80 s, against 99 s when this
-    helper compiled the body terms too and then the plant. Both write into the same cache, and
-    whichever process comes second to a kernel loads it from there (at worst both compiled it: never
-    a wrong kernel, only a slower start).
+    seconds for them), the plant and the SMC, while the server compiles the kinematic control.
+    Measured on two cores (the server's ``build_simulation`` beside this helper, ``numba:compile``
+    events): the simulation was built in 80 s, against 99 s when this helper compiled the body
+    terms too and then the plant. Both write into the same cache, and whichever process comes
+    second to a kernel loads it from there (at worst both compiled it: never a wrong kernel, only a
+    slower start).
     """
     import sys
     import time
