@@ -166,7 +166,6 @@ def unsigned_distance_many(
     out = np.empty(P.shape[0])
     p = np.empty(3)
     for n in range(P.shape[0]):
-        for r in range(3):
-            p[r] = P[n, r]
+        linalg.put(p, 0, P[n])
         out[n] = np.sqrt(_nearest_dist2(V, F, boxes, nodes, order, p))
     return out
