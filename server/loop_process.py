@@ -436,6 +436,9 @@ class LoopProcess:
         self._ready = threading.Event()
         self._failed = ""
         self._gone = ""  # why the loop process ended (empty while it runs)
+        # one word on its end: the reader (at the pipe's end) and `alive` (at the process's) both
+        # may be first, and no state left in the pipe is shown after the lost one
+        self._end_lock = threading.Lock()
         self._stopping = False  # asked to end: its end is no news
         self._workspace: Any = None
         self._stats: LoopStatistics | None = None
@@ -519,8 +522,19 @@ class LoopProcess:
 
     @property
     def alive(self) -> bool:
-        """The loop process runs (and so does its loop)."""
-        return self._ready.is_set() and not self._gone and self._process.is_alive()
+        """The loop process runs (and so does its loop).
+
+        A process found ended is reported here and then (:meth:`_lost`), before the answer, so that
+        whoever reads "not alive" reads the last state marked as lost too, whether or not the
+        reader thread has come to the pipe's end yet.
+        """
+        if not self._ready.is_set() or self._gone:
+            return False
+        if self._process.is_alive():
+            return True
+        if not self._stopping:
+            self._lost(f"the simulation loop process ended (exit code {self._process.exitcode})")
+        return False
 
     @property
     def pid(self) -> int | None:
@@ -677,15 +691,27 @@ class LoopProcess:
         return Snapshot(telemetry=telemetry, workspace=self._workspace, wire=wire, **values)
 
     def _publish(self, snap: Snapshot) -> None:
-        self._snapshot = snap
+        with self._end_lock:
+            if self._gone:  # a state still in the pipe after the process was found ended
+                return
+            self._snapshot = snap
         for callback in self._listeners:
             callback()
 
     def _lost(self, reason: str) -> None:
-        """The loop process ended: fail what waits, show the reason in the last state."""
-        if self._gone:
-            return
-        self._gone = reason
+        """The loop process ended: show the reason in the last state, fail what waits."""
+        with self._end_lock:
+            if self._gone:
+                return
+            if self._ready.is_set() and self._snapshot is not None:
+                lost = replace(self._snapshot, paused=True, diverged=True, reason=reason)
+                # its state text says so too (this process cannot encode a state anew: it has the
+                # W_s's mesh, not its distance queries)
+                if lost.wire:
+                    shown = {"paused": True, "diverged": True, "reason": reason}
+                    lost = replace(lost, wire=json.dumps({**json.loads(lost.wire), **shown}))
+                self._snapshot = lost
+            self._gone = reason  # from here every send fails at once, so no future is left waiting
         if not self._ready.is_set():
             self._ready.set()
             return
@@ -694,11 +720,5 @@ class LoopProcess:
             if future.set_running_or_notify_cancel():
                 future.set_exception(LoopProcessGone(reason))
         self._pending.clear()
-        if self._snapshot is not None:
-            lost = replace(self._snapshot, paused=True, diverged=True, reason=reason)
-            # its state text says so too (this process cannot encode a state anew: it has the W_s's
-            # mesh, not its distance queries)
-            if lost.wire:
-                shown = {"paused": True, "diverged": True, "reason": reason}
-                lost = replace(lost, wire=json.dumps({**json.loads(lost.wire), **shown}))
-            self._publish(lost)
+        for callback in self._listeners:
+            callback()

@@ -4,14 +4,27 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+import time
 
-from test_server_helpers import make_client, wait_for
+from test_server_helpers import WAIT, make_client, wait_for
 
 
 def test_a_killed_loop_process_is_reported_and_every_action_fails_at_once(tmp_path) -> None:
     with make_client(tmp_path) as c:
         svc = c.app.state.services  # type: ignore[attr-defined]
         assert svc.loop.pid != os.getpid() and c.get("/api/health").json()["loop_alive"] is True
+        # the reader thread held up (as a busy host does): it comes to the pipe's end late, and
+        # whoever finds the process ended first must still find the last state marked
+        assert c.post("/api/sim/resume").status_code == 200  # states keep coming
+        held = threading.Event()
+
+        def hold_up() -> None:
+            held.set()
+            time.sleep(0.5)
+
+        svc.loop.on_publish(hold_up)
+        assert held.wait(WAIT), "no state came"
         os.kill(svc.loop.pid, signal.SIGKILL)
         health = wait_for(lambda: (h := c.get("/api/health").json())["status"] == "degraded" and h, "health to degrade")
         assert health["loop_alive"] is False
