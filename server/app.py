@@ -55,7 +55,10 @@ def build_services(
 def _services_around(settings: Settings, loop: LoopProcess, phase: Callable[[str], None]) -> Services:
     """The rest of the services around a started loop process."""
     if settings.viser:
-        import server.scene  # noqa: F401  (viser is heavy: imported while the loop process builds)
+        # viser is heavy (with trimesh: 1.7 s of CPU, 5 s where its bytecode is yet to be written):
+        # imported while the loop process builds, but not while a compile helper takes the other core
+        loop.wait_compiler()
+        import server.scene  # noqa: F401
     loop.wait_ready()
     # the loop process's view of its model (server.views): this process builds no model of its own
     model = loop.model

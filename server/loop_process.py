@@ -219,6 +219,7 @@ def _start_helper(model_file: str | Path | None, outbox: _Outbox) -> subprocess.
         for line in stdout:
             if line.startswith("compiled "):
                 outbox.send(("helper_compiled", line.split(" ", 1)[1].strip()))
+        outbox.send(("helper_done",))
 
     threading.Thread(target=read, name="uvms-compile-helper", daemon=True).start()
     return helper
@@ -234,7 +235,7 @@ def build_simulation(model_file: str | Path | None, dt: float, phase: Callable[[
 
     phase("loading the model")
     model = load_model(model_file)
-    # the plant's substep bound now, which compiles the body terms on a first start: the helper
+    # the plant's substep bound now, which compiles the plant's stage on a first start: the helper
     # process meanwhile compiles what comes next here (uvms._numba_cache.warm_plant)
     model.stiffness  # noqa: B018
     model.urdf  # noqa: B018  (written once here: the server's view of the model carries it, server.views)
@@ -289,8 +290,11 @@ def serve_loop(
     try:
         _watch_compiles(outbox)
         simulation = _prebuilt(model_file, dt)
+        if simulation is None and compile_helper:
+            helper = _start_helper(model_file, outbox)
+        if helper is None:
+            outbox.send(("helper_done",))  # no core is busy compiling beside this process
         if simulation is None:
-            helper = _start_helper(model_file, outbox) if compile_helper else None
             simulation = build_simulation(model_file, dt, lambda text: outbox.send(("phase", text)))
         channel = CommandChannel(deadman)
         loop = RealTimeLoop(simulation, channel)
@@ -434,6 +438,7 @@ class LoopProcess:
         self._starter = threading.Thread(target=self._start, name="uvms-loop-start", daemon=True)
         self._reader = threading.Thread(target=self._read, name="uvms-loop-reader", daemon=True)
         self._ready = threading.Event()
+        self._helper_done = threading.Event()  # the compile helper ended (or none ran, or the start did)
         self._failed = ""
         self._gone = ""  # why the loop process ended (empty while it runs)
         # one word on its end: the reader (at the pipe's end) and `alive` (at the process's) both
@@ -486,6 +491,10 @@ class LoopProcess:
         self._commands_in.close()
         self._states_out.close()
         self._reader.start()
+
+    def wait_compiler(self) -> None:
+        """Wait until the loop process's compile helper has ended (at once when none runs; or the start is over)."""
+        self._helper_done.wait()
 
     def wait_ready(self) -> None:
         """Wait until the loop runs.
@@ -633,6 +642,7 @@ class LoopProcess:
             except Exception:  # a listener's bug must not stop the reader
                 log.exception("loop process message %r", message[0])
         self._process.join(STOP_TIMEOUT)
+        self._helper_done.set()
         if self._stopping:
             self._gone = "the simulation loop process was stopped"
             self._ready.set()  # a start still waiting for it ends (wait_ready raises)
@@ -666,12 +676,16 @@ class LoopProcess:
                 self._unreported.append(message)
             else:
                 self._progress(message)
+        elif kind == "helper_done":
+            self._helper_done.set()
         elif kind == "ready":
             _, self.started, self.config, self.model, self.priority = message
             self._ready.set()
+            self._helper_done.set()
         elif kind == "failed":
             self._failed = message[1]
             self._ready.set()
+            self._helper_done.set()
 
     def _progress(self, message: tuple[Any, ...]) -> None:
         kind = message[0]

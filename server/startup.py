@@ -181,9 +181,8 @@ def plant_cached() -> bool:
     """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
     from uvms import integrator
     from uvms._numba_cache import cached
-    from uvms.dynamics import bodies
 
-    return cached(bodies.terms, integrator.rk4)
+    return cached(integrator._derivative, integrator.rk4)
 
 
 def loop_cached() -> bool:

@@ -93,13 +93,14 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     """Compile (or load) the kernels of the server's simulation that it needs later, naming each on stdout.
 
     ``uvms serve`` runs this in a helper process on a first start while it builds the simulation and
-    steps it once, which compiles every kernel in the order a step calls them: the model and its
-    body terms (the plant's substep bound), W_s and the poses, the kinematic control, then the SMC
-    and the plant. This process leaves the body terms to the server and takes the rest of that
-    order: W_s's distance and the poses (the server's next phase), the weighted inverse, the
-    reference's kernels and the watchdog's checks (inside the kinematic control and after it) while
-    the server compiles the body terms; then, once those are in the cache (it waits up to ``wait``
-    seconds for them), the plant and the SMC, while the server compiles the kinematic control.
+    steps it once, which compiles every kernel in the order a step calls them: the model and the
+    plant's stage (``integrator._derivative``, for the plant's substep bound), W_s and the poses,
+    the kinematic control, then the SMC and the plant. This process leaves the stage to the server
+    and takes the rest of that order: W_s's distance and the poses (the server's next phase), the
+    weighted inverse, the reference's kernels and the watchdog's checks (inside the kinematic
+    control and after it) while the server compiles the stage; then, once that is in the cache (it
+    waits up to ``wait`` seconds for it), the plant and the SMC, while the server compiles the
+    kinematic control.
     Measured on two cores (the server's ``build_simulation`` beside this helper, ``numba:compile``
     events): the simulation was built in 80 s, against 99 s when this helper compiled the body
     terms too and then the plant. Both write into the same cache, and whichever process comes
@@ -123,22 +124,25 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     event.register("numba:compile", _Say())
     import numpy as np
 
-    from uvms import kinematics
+    from uvms import integrator, kinematics
     from uvms.control import redundancy, reference, watchdog
     from uvms.control.config import ControlConfig
-    from uvms.dynamics import bodies
     from uvms.model import load_model
     from uvms.simulation import BLOW_UP, BRAKE_LEASH, EEPoses, Simulation, _workspace
 
     # as the server's Simulation calls them (the same argument types: one compiled signature),
-    # without what needs the body terms (the stiffness, the vehicle's mass matrix)
+    # without what needs the plant's stage (the stiffness, the vehicle's mass matrix)
     model = load_model(model_path)
     data = model.create_data()
     config = ControlConfig.of_model(model)
-    _workspace(config)  # W_s with its distance
+    ws = _workspace(config)  # W_s with its distance
     EEPoses.at(model, model.xi0.copy(), model.xi0.copy())
-    J = kinematics.ee_jacobian(model, data, model.xi0.copy())
+    J = np.ascontiguousarray(kinematics.ee_jacobian(model, data, model.xi0.copy()))
     kc = config.kinematic
+    # the kinematic control's first callees of its own: the arm's dexterity and W_s's inside test
+    redundancy.arm_sigma_at_least(J, 0.1)
+    redundancy.arm_sigma_min(J)
+    ws.contains_many(np.zeros((1, 3)))
     redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
     # the reference's kernels and the watchdog's checks as a step and a hold call them from Python:
     # the kinematic control calls the reference's with the same types, so the server loads them
@@ -153,11 +157,10 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     watchdog.check(limits, xi[0:3], EEPoses.at(model, xi, xi_d).g_0e, xi, xi_d, still)
     watchdog.runaway(limits, still, BLOW_UP)
     end = time.monotonic() + wait
-    while not cached(bodies.terms) and time.monotonic() < end:
+    while not cached(integrator._derivative) and time.monotonic() < end:
         time.sleep(0.2)
     sim = Simulation(model, config)  # and the vehicle's mass matrix
     st = sim.state()
-    # the SMC and the plant as the server's step calls them (total.dynamics_terms and forward_dynamics,
-    # warmed here before, are not called by the server: 3 s of this process's time)
+    # the SMC and the plant as the server's step calls them
     sim._control_and_plant(st, np.zeros(model.nv), np.zeros(model.nv))
     sys.stdout.flush()

@@ -143,15 +143,49 @@ def state_derivative(
     The rigid body comes from the compiled per-body pass (``uvms.dynamics.bodies``), not
     pinocchio: the tests hold it to ``uvms.dynamics.total.forward_dynamics``.
     """
-    nv = model.nv
-    xi_dot, zeta_dot = np.empty(model.nq), np.empty(nv)
-    _derivative(
-        model.chain, model.body_array, model.added_mass_origin, model.env, model.rigid_inertia_origin, xi, zeta, tau,
-        np.stack([np.asarray(current, dtype=float), np.zeros(3)]), water.NO_PROFILE, 0.0, np.empty((3, 3)),
-        np.empty((nv, nv)), np.empty(nv), bodies.buffers(model.n_joints + 1, nv), np.empty((nv, nv)), np.empty(nv),
-        xi_dot, zeta_dot,
-    )  # fmt: skip
+    xi_dot, zeta_dot = np.empty(model.nq), np.empty(model.nv)
+    _stages(model, model.body_array, xi, np.array(zeta, dtype=float, ndmin=2), tau, current, xi_dot, zeta_dot)
     return xi_dot, zeta_dot
+
+
+def mass_and_bias(
+    model: Model, xi: np.ndarray, zeta: np.ndarray, body: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's M(xi) = M_RB + M_A (eq. 2.127), (6 + n, 6 + n), and its bias at each zeta, in still water.
+
+    The bias is C(zeta) zeta + D(zeta) zeta + N(xi), the left-hand side of eq. 2.125 without
+    M zeta_dot: (6 + n,) for a zeta (6 + n,), (k, 6 + n) for k of them (k, 6 + n). Both are an RK4
+    stage's own (``uvms.dynamics.bodies.bias_into``, through the stage's compiled call: a first
+    start compiles nothing more for them). ``body``: the model's packed bodies with other
+    coefficients (read-only, as ``Model.body_array``; None: the model's). New arrays.
+    """
+    zetas = np.array(zeta, dtype=float, ndmin=2)
+    nv = model.nv
+    M, bias = _stages(model, model.body_array if body is None else body, xi, zetas, np.zeros(nv), np.zeros(3),
+                      np.empty(model.nq), np.empty(nv))  # fmt: skip
+    return M, -bias.reshape(np.shape(zeta))  # the stages leave tau - bias with tau = 0
+
+
+def _stages(
+    model: Model, body: np.ndarray, xi: np.ndarray, zetas: np.ndarray, tau: np.ndarray, current: np.ndarray,
+    xi_dot: np.ndarray, zeta_dot: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`_derivative` from Python at xi and each row of zetas, with rk4's argument types: (M, tau - bias per row).
+
+    xi_dot and zeta_dot are the last row's.
+    """
+    nv = model.nv
+    M, b, out = np.empty((nv, nv)), np.empty(nv), np.empty((len(zetas), nv))
+    x, t = np.array(xi, dtype=float), np.array(tau, dtype=float)
+    uniform = np.stack([np.asarray(current, dtype=float), np.zeros(3)])
+    scratch = (np.empty((3, 3)), M, b, bodies.buffers(model.n_joints + 1, nv), np.empty((nv, nv)), np.empty(nv))
+    for row, z in zip(out, zetas, strict=True):
+        _derivative(
+            model.chain, body, model.added_mass_origin, model.env, model.rigid_inertia_origin, x, z.copy(), t,
+            uniform, water.NO_PROFILE, 0.0, *scratch, xi_dot, zeta_dot,
+        )  # fmt: skip
+        row[:] = b
+    return M, out
 
 
 def integrate(

@@ -118,7 +118,7 @@ class Model:
             never loads pinocchio).
         frame_ids: pinocchio frame ids of F_b, F_1..F_n; ee_frame_id: that of F_e = F_n.
         stiffness: (lambda_lin, lambda_quad) bounds for the integrator's substeps [1/s], computed
-            at first use (it runs the body terms' kernel: a process that only shows the model,
+            at first use (it runs the plant's stage kernel: a process that only shows the model,
             or compiles other kernels first, does not wait for it).
     """
 
@@ -291,16 +291,23 @@ class Model:
 
 
 def _mass_and_unit_damping(model: Model, body_array: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """M and D of eq. 2.122 at rest with the damping coefficients of ``body_array`` and |V| = 1."""
+    """M and D of eq. 2.122 at rest with the damping coefficients of ``body_array`` and |V| = 1.
+
+    Both from the plant's own stage (``uvms.integrator.mass_and_bias``): with the quadratic
+    coefficients moved into the linear ones, the bias is N + D zeta plus terms quadratic in zeta
+    (the Coriolis and added-mass ones), so D e_k is its odd part (bias(e_k) - bias(-e_k)) / 2.
+    """
+    from uvms.integrator import mass_and_bias
+
     unit = body_array.copy()
     unit[:, body_columns.DAMPING_LINEAR] += unit[:, body_columns.DAMPING_QUADRATIC]
     unit[:, body_columns.DAMPING_QUADRATIC] = 0.0
-    unit.flags.writeable = False  # as the model's own body_array: one compiled signature of bodies.terms
-    nv = model.nv
-    out = [np.empty((nv, nv)), np.empty((nv, nv)), np.empty((nv, nv)), np.empty(nv), np.empty(nv)]
-    # with each body's whole inertia as its added mass, the first term is M = M_RB + M_A (``total.mass_matrix``)
-    body_columns.terms(model.chain, unit, model.inertia_origin, model.env, xi, np.zeros(nv), np.zeros((3, 3)), *out)
-    return out[0], out[2]
+    unit.flags.writeable = False  # as the model's own body_array: one compiled signature of the stage
+    # zeta = 0 for M, then +e_k and -e_k
+    unit_twists = np.eye(model.nv)
+    M, bias = mass_and_bias(model, xi, np.concatenate([np.zeros((1, model.nv)), unit_twists, -unit_twists]), unit)
+    D = 0.5 * (bias[1 : model.nv + 1] - bias[model.nv + 1 :]).T
+    return M, D
 
 
 def load_model(path: str | Path | None = None) -> Model:

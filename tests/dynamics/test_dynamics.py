@@ -212,3 +212,22 @@ def test_the_jacobian_rate_pass_is_the_formed_jacobian_rate(model, states):
             assert np.array_equal(P, Jx)
             assert np.abs(out - Jd[i] @ x).max() <= 1e-12 * max(1.0, np.abs(Jd[i]).max() * np.abs(x).max())
             assert np.allclose(W, J[i][:, 6:] @ zeta[6:], rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("column", [bodies.DAMPING_LINEAR, bodies.DAMPING_QUADRATIC_ANGULAR])
+def test_the_stiffness_bounds_mass_and_damping_are_the_body_terms(model, states, column):
+    """The substep bound's M and unit D (``Model.stiffness``: the plant's stage, D its odd part) against the terms."""
+    nv = model.nv
+    only = model.body_array.copy()
+    only[:, bodies.DAMPING_LINEAR] = 0.0
+    only[:, bodies.DAMPING_QUADRATIC] = 0.0
+    only[:, column] = model.body_array[:, column]
+    unit = only.copy()  # |V| = 1: the quadratic coefficients act as linear ones
+    unit[:, bodies.DAMPING_LINEAR] += unit[:, bodies.DAMPING_QUADRATIC]
+    unit[:, bodies.DAMPING_QUADRATIC] = 0.0
+    for xi, *_ in states[:10]:
+        M, D = um._mass_and_unit_damping(model, only, xi)
+        out = [np.empty((nv, nv)), np.empty((nv, nv)), np.empty((nv, nv)), np.empty(nv), np.empty(nv)]
+        bodies.terms(model.chain, unit, model.inertia_origin, model.env, xi, np.zeros(nv), np.zeros((3, 3)), *out)
+        assert rel(M, out[0]) < 1e-12
+        assert rel(D, out[2]) < 1e-12

@@ -110,16 +110,14 @@ def inverse_dynamics(
 def mass_matrix(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
     """M(xi) = M_RB + M_A (eq. 2.127), shape (6 + n, 6 + n), a new array.
 
-    The compiled per-body sum J^T (M_RB,i + M_A,i) J, as ``bodies.terms`` forms M_A with each
-    body's whole inertia (``Model.inertia_origin``) in place of its added mass (its other terms
-    are not used): without pinocchio, so the loop's hard stops do not load it. The tests hold it
-    to the thesis' sums and to pinocchio's CRBA.
+    The plant's own (``uvms.integrator.mass_and_bias``: the compiled per-body pass with composite
+    inertias, ``bodies.bias_into``), without pinocchio, so the loop's hard stops load neither it
+    nor another kernel. ``data`` is not used (the signature of the module's algorithms). The
+    tests hold it to the thesis' sums and to pinocchio's CRBA.
     """
-    M, C, D, N, Xi = data.terms
-    x = np.array(xi, dtype=float)  # writeable: the signature the model's stiffness bounds compiled
-    bodies.terms(model.chain, model.body_array, model.inertia_origin, model.env, x, data.zeros, np.zeros((3, 3)),
-                 M, C, D, N, Xi)  # fmt: skip
-    return M.copy()
+    from uvms.integrator import mass_and_bias  # the integrator imports this module
+
+    return mass_and_bias(model, xi, np.zeros(model.nv))[0]
 
 
 def restoring_forces(model: Model, data: Data, xi: np.ndarray) -> np.ndarray:
