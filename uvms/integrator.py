@@ -177,7 +177,8 @@ def _stages(
     nv = model.nv
     M, b, out = np.empty((nv, nv)), np.empty(nv), np.empty((len(zetas), nv))
     x, t = np.array(xi, dtype=float), np.array(tau, dtype=float)
-    uniform = np.stack([np.asarray(current, dtype=float), np.zeros(3)])
+    uniform = np.zeros((2, 3))
+    uniform[0] = current
     scratch = (np.empty((3, 3)), M, b, bodies.buffers(model.n_joints + 1, nv), np.empty((nv, nv)), np.empty(nv))
     for row, z in zip(out, zetas, strict=True):
         _derivative(
