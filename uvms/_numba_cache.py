@@ -97,15 +97,15 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     plant's stage (``integrator._derivative``, for the plant's substep bound), W_s and the poses,
     the kinematic control, then the SMC and the plant. This process leaves the stage to the server
     and takes the rest of that order: W_s's distance and the poses (the server's next phase), the
-    weighted inverse, the reference's kernels and the watchdog's checks (inside the kinematic
-    control and after it) while the server compiles the stage; then, once that is in the cache (it
-    waits up to ``wait`` seconds for it), the plant and the SMC, while the server compiles the
-    kinematic control.
-    Measured on two cores (the server's ``build_simulation`` beside this helper, ``numba:compile``
-    events): the simulation was built in 80 s, against 99 s when this helper compiled the body
-    terms too and then the plant. Both write into the same cache, and whichever process comes
-    second to a kernel loads it from there (at worst both compiled it: never a wrong kernel, only a
-    slower start).
+    arm's dexterity, W_s's inside test, the weighted inverse, the reference's kernels and the
+    watchdog's checks (inside the kinematic control and after it) while the server compiles the
+    stage; then, once that is in the cache (it waits up to ``wait`` seconds for it), the plant and
+    the SMC, while the server compiles the kinematic control. Measured on two cores (the server's
+    ``build_simulation`` beside this helper, cold, runs alternating): built in 25.8, 26.3 and 30.7
+    s, against 27.8, 29.1 and 39.5 s when the substep bound took a kernel of the body terms of its
+    own and the server compiled the arm's dexterity and W_s's inside test itself. Both write into
+    the same cache, and whichever process comes second to a kernel loads it from there (at worst
+    both compiled it: never a wrong kernel, only a slower start).
     """
     import sys
     import time
