@@ -439,6 +439,8 @@ class LoopProcess:
         self._reader = threading.Thread(target=self._read, name="uvms-loop-reader", daemon=True)
         self._ready = threading.Event()
         self._helper_done = threading.Event()  # the compile helper ended (or none ran, or the start did)
+        self._compile_helper = compile_helper
+        self._first_start = False  # the kernel cache was empty when the loop process started
         self._failed = ""
         self._gone = ""  # why the loop process ended (empty while it runs)
         # one word on its end: the reader (at the pipe's end) and `alive` (at the process's) both
@@ -471,10 +473,13 @@ class LoopProcess:
     def start(self) -> None:
         """Start the loop process (it builds its simulation meanwhile; :meth:`wait_ready` waits for it)."""
         from server.loop import SWITCH_INTERVAL
+        from server.startup import nothing_cached
 
         # this process's threads (the event loop, this reader, the scene) still share a GIL: the
         # same short switch interval as the loop's bounds the wait of one behind another
         sys.setswitchinterval(SWITCH_INTERVAL)
+        # asked before the loop process writes into the cache: on a first start its helper compiles
+        self._first_start = self._compile_helper and nothing_cached()
         self._starter.start()
 
     def _start(self) -> None:
@@ -493,8 +498,13 @@ class LoopProcess:
         self._reader.start()
 
     def wait_compiler(self) -> None:
-        """Wait until the loop process's compile helper has ended (at once when none runs; or the start is over)."""
-        self._helper_done.wait()
+        """On a first start, wait until the loop process's compile helper has ended (or the start is over).
+
+        On any other start at once: a helper that runs then has little to compile, and the loop
+        process would tell of its end only after importing numba.
+        """
+        if self._first_start:
+            self._helper_done.wait()
 
     def wait_ready(self) -> None:
         """Wait until the loop runs.

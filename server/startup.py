@@ -177,6 +177,19 @@ class Startup:
         self._say(f"uvms serve: {s.phase}{kernels}{current}, {s.elapsed:.0f} s")
 
 
+def nothing_cached() -> bool:
+    """Whether the kernel cache of these sources is empty: a first start, which compiles every kernel.
+
+    Read from the folder alone, so the server's process can ask it without importing numba.
+    """
+    from pathlib import Path
+
+    from uvms._numba_cache import configure
+
+    folder = Path(configure())
+    return not folder.is_dir() or not any(folder.iterdir())
+
+
 def plant_cached() -> bool:
     """Whether the numba cache holds the plant's kernels already (then no helper is needed)."""
     from uvms import integrator

@@ -81,3 +81,18 @@ def test_a_loop_process_of_the_default_settings_runs_the_fork_servers_simulation
         svc = c.app.state.services  # type: ignore[attr-defined]
         assert svc.model.n_joints == svc.loop.model.n_joints == sim.model.n_joints
         assert c.get("/api/control/settings/ranges").status_code == 200
+
+
+def test_nothing_cached_tells_a_first_start_from_the_folder_alone(tmp_path, monkeypatch) -> None:
+    """What makes the server import viser only after the compile helper (a first start), read without numba."""
+    import subprocess
+    import sys
+
+    from server.startup import nothing_cached
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert nothing_cached()
+    (tmp_path / "uvms_0123").mkdir()  # as numba's first cache entry makes
+    assert not nothing_cached()
+    code = "import sys; from server.startup import nothing_cached; nothing_cached(); print('numba' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
