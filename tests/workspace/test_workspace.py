@@ -153,6 +153,60 @@ def test_signed_distance_agrees_with_trimesh(ws):
     np.testing.assert_allclose([ws.signed_distance(p) for p in P[:50]], want[:50], atol=1e-6, rtol=0)
 
 
+def _triangle_dist2_vectors(p, a, b, c):
+    """Ericson 5.1.5 in numpy 3-vectors: the form the BVH's scalar kernel replaced (its bits to keep)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = ab @ ap, ac @ ap
+    if d1 <= 0.0 and d2 <= 0.0:
+        return (p - a) @ (p - a)
+    bp, cp = p - b, p - c
+    d3, d4, d5, d6 = ab @ bp, ac @ bp, ab @ cp, ac @ cp
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    if d3 >= 0.0 and d4 <= d3:
+        q = b
+    elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        q = a + d1 / (d1 - d3) * ab
+    elif d6 >= 0.0 and d5 <= d6:
+        q = c
+    elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        q = a + d2 / (d2 - d6) * ac
+    elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        q = b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b)
+    else:
+        denom = 1.0 / (va + vb + vc)
+        q = a + ab * (vb * denom) + ac * (vc * denom)
+    return (p - q) @ (p - q)
+
+
+def test_the_distance_is_the_nearest_triangle_s_to_the_bit(ws):
+    """The BVH's distance is the least point-triangle distance over all triangles, as numpy vectors compute it."""
+    from uvms.workspace._bvh import unsigned_distance_many
+
+    rng = np.random.default_rng(11)
+    lo, hi = ws.bounds
+    P = rng.uniform(lo - 0.2, hi + 0.2, size=(40, 3))
+    V, F = ws.vertices, ws.faces
+    want = [np.sqrt(min(_triangle_dist2_vectors(p, *V[f]) for f in F)) for p in P]
+    np.testing.assert_array_equal(unsigned_distance_many(P, V, F, *ws._bvh), want)
+
+
+def test_closer_than_answers_as_the_distance_below_r(ws):
+    """closer_than_many(P, r) is unsigned_distance_many(P) < r: any r, at and one step above the distance."""
+    from uvms.workspace._bvh import closer_than_many, unsigned_distance_many
+
+    rng = np.random.default_rng(12)
+    lo, hi = ws.bounds
+    P = rng.uniform(lo - 0.3, hi + 0.3, size=(400, 3))
+    arrays = (ws.vertices, ws.faces, *ws._bvh)
+    d = unsigned_distance_many(P, *arrays)
+    for r in (0.0, 1e-4, 0.01, 0.05, 0.2, 1.0, np.inf):
+        np.testing.assert_array_equal(closer_than_many(P, r, *arrays), d < r, err_msg=f"r = {r}")
+    for k in range(0, len(P), 7):
+        p = P[k : k + 1]
+        assert not closer_than_many(p, d[k], *arrays)[0]
+        assert closer_than_many(p, np.nextafter(d[k], np.inf), *arrays)[0]
+
+
 def test_preferred_ball_is_open_and_centred_on_o_s():
     w = Workspace.default()
     np.testing.assert_array_equal(w.center, [1.35, 0.0, -0.2])

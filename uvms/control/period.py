@@ -32,7 +32,7 @@ from uvms import linalg
 from uvms.control import governor, redundancy, reference, vehicle
 from uvms.geometry.quaternion import rotation, to_rpy
 from uvms.kinematics.dh import body_jacobian, poses
-from uvms.workspace._bvh import unsigned_distance_many
+from uvms.workspace._bvh import closer_than_many, unsigned_distance_many
 from uvms.workspace._grid import contains_many
 
 JOINT_LOCKS = 2  # joints that may be locked in one period
@@ -190,7 +190,7 @@ def kinematic_control(
     reference.clik(pq_cmd, g_0e_d, V, limits[CLIK_GAIN], e_max, V_ref)
     # Algorithms 1-2 and the reference model (vehicle.command), within the thrust
     gap = vehicle.exit_gap(g_be_d, V_ref, p_bs, limits[ANTICIPATION]) if inside else -1.0
-    exit_soon = gap >= 0.0 and unsigned_distance_many(P, ws_V, ws_F, ws_boxes, ws_nodes, ws_order)[0] < gap
+    exit_soon = gap >= 0.0 and closer_than_many(P, gap, ws_V, ws_F, ws_boxes, ws_nodes, ws_order)[0]
     ev = event_flags.copy()
     lin, ang = vehicle._command(
         g_be_d, V_ref, to_rpy(R_0b_d), nu_prev, p_bs, wi_radius, inside, exit_soon, ev, event_scalars,
