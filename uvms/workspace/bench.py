@@ -8,7 +8,10 @@ with uniform random points in a box 10 % larger than the mesh's bounding box:
   and points per second of :meth:`~uvms.workspace.Workspace.contains_many`;
 * the same for trimesh's ``contains`` (ray tests through its R-tree);
 * the same for a brute-force Moller-Trumbore parity count over all triangles (numpy, one ray
-  per point along +x, as in the thesis' Matlab code but vectorised over the triangles).
+  per point along +x, as in the thesis' Matlab code but vectorised over the triangles);
+* microseconds per point of the distance to the boundary (the BVH's nearest triangle,
+  :meth:`~uvms.workspace.Workspace.distance_to_boundary_many`: the governor's depth outside
+  W_s, the console's signed distance), against trimesh's ``proximity.closest_point``.
 """
 
 from __future__ import annotations
@@ -94,6 +97,15 @@ def bench_lines(seed: int = 0, budget: float = 0.5) -> list[str]:
         tri = ws.vertices[ws.faces]
         bf_single = _per_call(partial(_brute_force_contains, tri), P[:2000], budget)
 
+        D = P[:20_000]
+        ws.distance_to_boundary_many(D[:10])
+        t0 = time.perf_counter()
+        ws.distance_to_boundary_many(D)
+        dist = (time.perf_counter() - t0) / len(D)
+        t0 = time.perf_counter()
+        trimesh.proximity.closest_point(mesh, D[:500])
+        tm_dist = (time.perf_counter() - t0) / 500
+
         lines.append(
             f"workspace {name} ({len(ws.faces)} triangles, grid {'x'.join(map(str, ws.grid_shape))}, "
             f"{100 * ws.boundary_fraction:.1f} % cells on the surface): "
@@ -108,6 +120,10 @@ def bench_lines(seed: int = 0, budget: float = 0.5) -> list[str]:
             f"  contains_many uvms {many:10.3g} points/s | trimesh {tm_many:9.3g} points/s "
             f"({many / tm_many:.0f}x) | brute-force MT {1 / bf_single:9.3g} points/s "
             f"({many * bf_single:.0f}x)"
+        )
+        lines.append(
+            f"  distance      uvms {dist * 1e6:7.2f} us/point | trimesh closest_point {tm_dist * 1e6:8.1f} us/point "
+            f"({tm_dist / dist:.0f}x)"
         )
     return lines
 
