@@ -97,10 +97,10 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     plant's stage (``integrator._derivative``, for the plant's substep bound), W_s and the poses,
     the kinematic control, then the SMC and the plant. This process leaves the stage to the server
     and takes the rest of that order: W_s's distance and the poses (the server's next phase), the
-    arm's dexterity, W_s's inside test, the weighted inverse, the reference's kernels and the
-    watchdog's checks (inside the kinematic control and after it) while the server compiles the
-    stage; then, once that is in the cache (it waits up to ``wait`` seconds for it), the plant and
-    the SMC, while the server compiles the kinematic control. Measured on two cores (the server's
+    arm's dexterity, W_s's inside test and closer-than query, the weighted inverse, the reference's
+    kernels and the watchdog's checks (inside the kinematic control and after it) while the server
+    compiles the stage; then, once that is in the cache (it waits up to ``wait`` seconds for it), the
+    plant and the SMC, while the server compiles the kinematic control. Measured on two cores (the server's
     ``build_simulation`` beside this helper, cold, runs alternating): built in 25.8, 26.3 and 30.7
     s, against 27.8, 29.1 and 39.5 s when the substep bound took a kernel of the body terms of its
     own and the server compiled the arm's dexterity and W_s's inside test itself. Both write into
@@ -129,6 +129,7 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     from uvms.control.config import ControlConfig
     from uvms.model import load_model
     from uvms.simulation import BLOW_UP, BRAKE_LEASH, EEPoses, Simulation, _workspace
+    from uvms.workspace._bvh import closer_than_many
 
     # as the server's Simulation calls them (the same argument types: one compiled signature),
     # without what needs the plant's stage (the stiffness, the vehicle's mass matrix)
@@ -143,6 +144,7 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     redundancy.arm_sigma_at_least(J, 0.1)
     redundancy.arm_sigma_min(J)
     ws.contains_many(np.zeros((1, 3)))
+    closer_than_many(np.zeros((1, 3)), 0.1, ws.vertices, ws.faces, *ws._bvh)  # Algorithm 1's anticipation
     redundancy.weighted_pinv(J, np.ones(J.shape[1]), kc.damping_threshold, kc.damping_max)
     # the reference's kernels and the watchdog's checks as a step and a hold call them from Python:
     # the kinematic control calls the reference's with the same types, so the server loads them
