@@ -94,51 +94,91 @@ def virtual_reference(
 
 @njit(cache=True, inline="always")
 def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot):
-    R = np.empty((3, 3))
-    R_d = np.empty((3, 3))
+    # The 3x3 matrices and 3-vectors in two scratch arrays, written in place: as expressions of
+    # arrays each product and sum made an array of its own (~40 per call, 3-4 us of the SMC's
+    # 11-14 us in a compiled loop). Every element is the same sum of the same products in the same
+    # order as the vector form of the equations (the comments), so the bits are the same.
+    mats = np.empty((6, 3, 3))
+    R, R_d, R_err, H, R_err_dot, P = mats[0], mats[1], mats[2], mats[3], mats[4], mats[5]
+    vecs = np.empty((10, 3))
+    x_err, x_err_dot, eps_err, eps_err_dot, w_rel = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
+    x_err_d, a, b, u, y = vecs[5], vecs[6], vecs[7], vecs[8], vecs[9]
+    nj = zeta.shape[0] - 6
     quaternion.rotation(xi[3:7], R)
     quaternion.rotation(xi_d[3:7], R_d)
-    R_err = linalg.mm(R.T, R_d)  # desired frame seen from the actual one
-    v, w = zeta[0:3], zeta[3:6]
-    v_d, w_d = zeta_d[0:3], zeta_d[3:6]
-    x_err = xi_d[0:3] - xi[0:3]
+    linalg.mm_into(R.T, R_d, R_err)  # desired frame seen from the actual one
+    for r in range(3):
+        x_err[r] = xi_d[r] - xi[r]
     # Q_err = Q_bar * Q_d, its vector part is eps~ of eq. 2.7; divided by |Q| |Q_d| as if both were unit
     Q_err = np.empty(4)
     quaternion.conjugate_mul(xi[3:7], xi_d[3:7], Q_err)
     n = np.sqrt(linalg.dot(xi[3:7], xi[3:7]) * linalg.dot(xi_d[3:7], xi_d[3:7]))
     eta_err = Q_err[0] / n
-    eps_err = Q_err[1:4] / n
+    for r in range(3):
+        eps_err[r] = Q_err[1 + r] / n
     sgn = 1.0 if eta_err >= 0.0 else -1.0
+    k_att = 2.0 * c * sgn
 
-    linalg.put(zeta_s, 0, linalg.mv(R_err, v_d) + lam * linalg.mv(R_d.T, x_err))
-    linalg.put(zeta_s, 3, linalg.mv(R_err, w_d) + 2.0 * c * sgn * eps_err)
-    linalg.put(zeta_s, 6, zeta_d[6:] + Kq * (xi_d[7:] - xi[7:]))
+    # zeta_s = [R_err v_d + lam R_d^T x_err; R_err w_d + 2 c sgn eps~; q_dot_d + K_q q~]
+    linalg.mv_into(R_d.T, x_err, x_err_d)  # the position error in the desired frame
+    linalg.mv_into(R_err, zeta_d[0:3], a)
+    linalg.mv_into(R_err, zeta_d[3:6], b)
+    for r in range(3):
+        zeta_s[r] = a[r] + lam * x_err_d[r]
+        zeta_s[3 + r] = b[r] + k_att * eps_err[r]
+    for j in range(nj):
+        zeta_s[6 + j] = zeta_d[6 + j] + Kq[j] * (xi_d[7 + j] - xi[7 + j])
 
     # rates: R_dot = R w^, R_d_dot = R_d w_d^, so d/dt R_err = -w^ R_err + R_err w_d^
-    R_err_dot = -linalg.mm(so3.hat(w), R_err) + linalg.mm(R_err, so3.hat(w_d))
-    x_err_dot = linalg.mv(R_d, v_d) - linalg.mv(R, v)
-    # eq. 2.12 for Q_err = Q_bar * Q_d: its body rate (in the desired frame) is w_d - R_err^T w
-    w_rel = w_d - linalg.mv(R_err.T, w)
-    eps_err_dot = 0.5 * (eta_err * w_rel + so3.cross(eps_err, w_rel))
-    linalg.put(
-        zeta_s_dot,
-        0,
-        linalg.mv(R_err_dot, v_d)
-        + linalg.mv(R_err, zeta_d_dot[0:3])
-        + lam * (-linalg.mv(so3.hat(w_d), linalg.mv(R_d.T, x_err)) + linalg.mv(R_d.T, x_err_dot)),
-    )
-    linalg.put(
-        zeta_s_dot, 3, linalg.mv(R_err_dot, w_d) + linalg.mv(R_err, zeta_d_dot[3:6]) + 2.0 * c * sgn * eps_err_dot
-    )
-    linalg.put(zeta_s_dot, 6, zeta_d_dot[6:] + Kq * (zeta_d[6:] - zeta[6:]))
-    linalg.put(e, 0, x_err)
-    linalg.put(e, 3, eps_err)
-    linalg.put(e, 6, xi_d[7:] - xi[7:])
-    # integral action: z_dot is the error in the units of the proportional terms of eq. 3.22
-    # (position error in the desired frame, 2 sign(eta~) eps~, q~), and its rate is exact
-    linalg.put(z_dot, 0, linalg.mv(R_d.T, x_err))
-    linalg.put(z_dot, 3, 2.0 * sgn * eps_err)
-    linalg.put(z_dot, 6, e[6:])
+    for r in range(3):
+        for k in range(3):
+            H[r, k] = 0.0
+    so3.hat_block(H, 0, 0, zeta[3], zeta[4], zeta[5])
+    linalg.mm_into(H, R_err, R_err_dot)
+    so3.hat_block(H, 0, 0, zeta_d[3], zeta_d[4], zeta_d[5])  # H = w_d^ from here on
+    linalg.mm_into(R_err, H, P)
+    for r in range(3):
+        for k in range(3):
+            R_err_dot[r, k] = -R_err_dot[r, k] + P[r, k]
+    # x_err_dot = R_d v_d - R v
+    linalg.mv_into(R_d, zeta_d[0:3], a)
+    linalg.mv_into(R, zeta[0:3], b)
+    for r in range(3):
+        x_err_dot[r] = a[r] - b[r]
+    # eq. 2.12 for Q_err = Q_bar * Q_d: its body rate (in the desired frame) is w_rel = w_d - R_err^T w,
+    # and eps_err_dot = (eta~ w_rel + eps~ x w_rel) / 2
+    linalg.mv_into(R_err.T, zeta[3:6], a)
+    for r in range(3):
+        w_rel[r] = zeta_d[3 + r] - a[r]
+    e0, e1, e2 = eps_err[0], eps_err[1], eps_err[2]
+    r0, r1, r2 = w_rel[0], w_rel[1], w_rel[2]
+    eps_err_dot[0] = 0.5 * (eta_err * r0 + (e1 * r2 - e2 * r1))
+    eps_err_dot[1] = 0.5 * (eta_err * r1 + (e2 * r0 - e0 * r2))
+    eps_err_dot[2] = 0.5 * (eta_err * r2 + (e0 * r1 - e1 * r0))
+    # zeta_s_dot = [R_err_dot v_d + R_err v_d_dot + lam (-w_d^ R_d^T x_err + R_d^T x_err_dot);
+    #               R_err_dot w_d + R_err w_d_dot + 2 c sgn eps_err_dot; q_ddot_d + K_q q~_dot]
+    linalg.mv_into(R_err_dot, zeta_d[0:3], a)
+    linalg.mv_into(R_err, zeta_d_dot[0:3], b)
+    linalg.mv_into(H, x_err_d, u)
+    linalg.mv_into(R_d.T, x_err_dot, y)
+    for r in range(3):
+        zeta_s_dot[r] = a[r] + b[r] + lam * (-u[r] + y[r])
+    linalg.mv_into(R_err_dot, zeta_d[3:6], a)
+    linalg.mv_into(R_err, zeta_d_dot[3:6], b)
+    for r in range(3):
+        zeta_s_dot[3 + r] = a[r] + b[r] + k_att * eps_err_dot[r]
+    for j in range(nj):
+        zeta_s_dot[6 + j] = zeta_d_dot[6 + j] + Kq[j] * (zeta_d[6 + j] - zeta[6 + j])
+    # e = [x_err; eps~; q~]; integral action: z_dot is the error in the units of the proportional
+    # terms of eq. 3.22 (position error in the desired frame, 2 sign(eta~) eps~, q~), and its rate is exact
+    for r in range(3):
+        e[r] = x_err[r]
+        e[3 + r] = eps_err[r]
+        z_dot[r] = x_err_d[r]
+        z_dot[3 + r] = 2.0 * sgn * eps_err[r]
+    for j in range(nj):
+        e[6 + j] = xi_d[7 + j] - xi[7 + j]
+        z_dot[6 + j] = e[6 + j]
     for r in range(zeta.shape[0]):
         zeta_s[r] += Ki[r] * z[r]
         zeta_s_dot[r] += Ki[r] * z_dot[r]
