@@ -12,8 +12,8 @@ The kernels copy an array into a slice of another with :func:`put` and :func:`pu
 message, and the string machinery that pulls in cost every process' first compile ~5 s (one such
 assignment in a kernel: 6.3 s to compile it cold, 0.5 s as a loop; measured on this 2-core machine).
 
-Shapes: A (m, k), x (k,), B (k, p); the products return a new array (their ``_into`` forms
-write into one they are given, for kernels that keep their scratch), the factor and the solves
+Shapes: A (m, k), x (k,), B (k, p); the products return a new array (:func:`mv_into`
+writes into one it is given, for kernels that keep their scratch), the factor and the solves
 write into the arrays they are given. Transposes are views (``A.T``): the same loops read them.
 """
 
@@ -40,9 +40,19 @@ def put_block(out: np.ndarray, A: np.ndarray) -> None:
 
 @njit(cache=True)
 def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """A x: (m, k) times (k,), (m,)."""
-    out = np.empty(A.shape[0])
-    mv_into(A, x, out)
+    """A x: (m, k) times (k,), (m,).
+
+    :func:`mv_into`'s loop, not a call of it: through such a call, each of the ~20 argument
+    types it is compiled for would compile mv_into once more (mv and mm calling their ``_into``
+    forms, 7 argument types cold: 2.7-3.0 s, against 1.5-2.3 s as their own loops).
+    """
+    m, k = A.shape
+    out = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(k):
+            s += A[i, j] * x[j]
+        out[i] = s
     return out
 
 
@@ -60,22 +70,16 @@ def mv_into(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A B: (m, k) times (k, p), (m, p)."""
-    out = np.empty((A.shape[0], B.shape[1]))
-    mm_into(A, B, out)
-    return out
-
-
-@njit(cache=True)
-def mm_into(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
-    """A B into ``out`` (m, p) for A (m, k) and B (k, p); out is neither of them."""
     m, k = A.shape
     p = B.shape[1]
+    out = np.empty((m, p))
     for i in range(m):
         for c in range(p):
             s = 0.0
             for j in range(k):
                 s += A[i, j] * B[j, c]
             out[i, c] = s
+    return out
 
 
 @njit(cache=True)

@@ -94,19 +94,19 @@ def virtual_reference(
 
 @njit(cache=True, inline="always")
 def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot):
-    # The 3x3 matrices and 3-vectors in two scratch arrays, written in place: as expressions of
-    # arrays each product and sum made an array of its own (~40 per call, 3-4 us of the SMC's
+    # The 3-vectors (and two 3x3 matrices) in two scratch arrays, written in place: as expressions
+    # of arrays each product and sum made an array of its own (~40 per call, 3-4 us of the SMC's
     # 11-14 us in a compiled loop). Every element is the same sum of the same products in the same
     # order as the vector form of the equations (the comments), so the bits are the same.
-    mats = np.empty((6, 3, 3))
-    R, R_d, R_err, H, R_err_dot, P = mats[0], mats[1], mats[2], mats[3], mats[4], mats[5]
+    mats = np.empty((3, 3, 3))
+    R, R_d, H = mats[0], mats[1], mats[2]
     vecs = np.empty((10, 3))
     x_err, x_err_dot, eps_err, eps_err_dot, w_rel = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
     x_err_d, a, b, u, y = vecs[5], vecs[6], vecs[7], vecs[8], vecs[9]
     nj = zeta.shape[0] - 6
     quaternion.rotation(xi[3:7], R)
     quaternion.rotation(xi_d[3:7], R_d)
-    linalg.mm_into(R.T, R_d, R_err)  # desired frame seen from the actual one
+    R_err = linalg.mm(R.T, R_d)  # desired frame seen from the actual one
     for r in range(3):
         x_err[r] = xi_d[r] - xi[r]
     # Q_err = Q_bar * Q_d, its vector part is eps~ of eq. 2.7; divided by |Q| |Q_d| as if both were unit
@@ -134,9 +134,9 @@ def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, ze
         for k in range(3):
             H[r, k] = 0.0
     so3.hat_block(H, 0, 0, zeta[3], zeta[4], zeta[5])
-    linalg.mm_into(H, R_err, R_err_dot)
+    R_err_dot = linalg.mm(H, R_err)
     so3.hat_block(H, 0, 0, zeta_d[3], zeta_d[4], zeta_d[5])  # H = w_d^ from here on
-    linalg.mm_into(R_err, H, P)
+    P = linalg.mm(R_err, H)
     for r in range(3):
         for k in range(3):
             R_err_dot[r, k] = -R_err_dot[r, k] + P[r, k]
