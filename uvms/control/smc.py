@@ -94,10 +94,11 @@ def virtual_reference(
 
 @njit(cache=True, inline="always")
 def _virtual_reference(lam, c, Kq, Ki, z, xi, zeta, xi_d, zeta_d, zeta_d_dot, zeta_s, zeta_s_dot, e, z_dot):
-    # The 3-vectors (and two 3x3 matrices) in two scratch arrays, written in place: as expressions
-    # of arrays each product and sum made an array of its own (~40 per call, 3-4 us of the SMC's
-    # 11-14 us in a compiled loop). Every element is the same sum of the same products in the same
-    # order as the vector form of the equations (the comments), so the bits are the same.
+    # The 3-vectors, the two rotations and the skew matrix in two scratch arrays, written in place
+    # (the three 3x3 products come from linalg.mm): as expressions of arrays each product and sum
+    # made an array of its own (~40 per call, 3-4 us of the SMC's 11-14 us in a compiled loop).
+    # Every element is the same sum of the same products in the same order as the vector form of
+    # the equations (the comments), so the bits are the same.
     mats = np.empty((3, 3, 3))
     R, R_d, H = mats[0], mats[1], mats[2]
     vecs = np.empty((10, 3))
