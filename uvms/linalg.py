@@ -42,8 +42,8 @@ def put_block(out: np.ndarray, A: np.ndarray) -> None:
 def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """A x: (m, k) times (k,), (m,).
 
-    :func:`mv_into`'s loop, not a call of it: through such a call, each of the ~20 argument
-    types it is compiled for would compile mv_into once more (mv and mm calling their ``_into``
+    :func:`mv_into`'s loop, not a call of it: through such a call, each argument type it is
+    compiled for would compile mv_into once more (mv and mm calling their ``_into``
     forms, 7 argument types cold: 2.7-3.0 s, against 1.5-2.3 s as their own loops).
     """
     m, k = A.shape
