@@ -79,3 +79,64 @@ def test_no_kernel_assigns_an_array_into_a_slice():
     assert not found, "\n".join(found)
     # and the check sees one
     assert _slice_assignments(ast.parse("out[0:3] = x\nout[:] = 0.0\nout[:] = np.nan\nout[3:] += y"))[1].lineno == 4
+
+
+def test_every_kernel_is_compiled_with_the_package_options():
+    """The modules take ``njit`` from ``uvms._numba_cache``: no kernel compiles a C-callable wrapper it never uses."""
+    from uvms import linalg
+    from uvms._numba_cache import KERNEL_OPTIONS
+
+    root = Path(uvms.__file__).parent
+    direct = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.ImportFrom) and node.module == "numba" else []
+            if "njit" in names or "jit" in names or (isinstance(node, ast.Attribute) and node.attr in ("njit", "jit")):
+                direct.append(f"{path.relative_to(root)}:{node.lineno}")
+    assert [d for d in direct if not d.startswith("_numba_cache.py:")] == []
+    assert any(d.startswith("_numba_cache.py:") for d in direct)  # and the scan sees its one use of numba's
+    assert all(linalg.mv.targetoptions[k] == v for k, v in KERNEL_OPTIONS.items())
+
+
+def _is_kernel(fn: ast.AST) -> bool:
+    return isinstance(fn, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in fn.decorator_list)
+
+
+def _python_references(tree: ast.AST, names: set[str]) -> list[int]:
+    """Lines that name one of ``names`` outside a kernel's body (imports excepted)."""
+    found: list[int] = []
+
+    def visit(node: ast.AST, in_kernel: bool) -> None:
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            return
+        inside = in_kernel or _is_kernel(node)
+        name = node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else None
+        if name in names and not inside:
+            found.append(node.lineno)  # type: ignore[attr-defined]
+        for child in ast.iter_child_nodes(node):
+            visit(child, inside)
+
+    visit(tree, False)
+    return found
+
+
+def test_a_kernel_without_a_python_entry_is_named_only_inside_kernels():
+    """``no_cpython_wrapper=True`` spares a kernel that only kernels call the entry from Python (~20 ms of each
+    first compile); called from Python it would crash the process, so no Python code may name it."""
+    root = Path(uvms.__file__).parent
+    internal = set()
+    for path in root.rglob("*.py"):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if _is_kernel(fn) and any("no_cpython_wrapper=True" in ast.unparse(d) for d in fn.decorator_list):
+                internal.add(fn.name)  # type: ignore[attr-defined]
+    assert len(internal) > 30
+    found = []
+    for folder in ("uvms", "server", "tests", "scenarios"):
+        for path in sorted((root.parent / folder).rglob("*.py")):
+            lines = _python_references(ast.parse(path.read_text()), internal)
+            found += [f"{path.relative_to(root.parent)}:{line}" for line in lines]
+    assert not found, "\n".join(found)
+    # and the scan sees one
+    assert _python_references(ast.parse("from m import k\n@njit\ndef a(x):\n    return k(x)\nb = m.k(1)\n"), {"k"}) == [
+        5
+    ]

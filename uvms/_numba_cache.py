@@ -20,6 +20,10 @@ machine code is generated again at every level above it. One process compiling t
 kernels cold (``build_simulation``, runs alternating with the code before): 54.3 and 55.7 s
 against 59.9 and 63.0 s, the same bits. A kernel with several compiled callers stays a function
 of its own: inlined, every caller would type it again (``uvms.geometry.so3``).
+
+Every kernel is declared with this module's :func:`njit`, numba's with the package's options: it
+generates no C-callable wrapper, which numba builds for each compiled function so that it can be
+passed around as a first-class function value (no kernel here is).
 """
 
 from __future__ import annotations
@@ -29,15 +33,20 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 
 def _sources_hash() -> str:
-    """Hash of the modules that define compiled kernels (the others cannot make a cache stale)."""
-    root = Path(__file__).resolve().parent
+    """Hash of the modules that define compiled kernels and of this one (the options they compile with).
+
+    The other modules cannot make a cache stale.
+    """
+    here = Path(__file__).resolve()
+    root = here.parent
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         text = path.read_bytes()
-        if b"@njit" in text:
+        if b"@njit" in text or path == here:
             digest.update(str(path.relative_to(root)).encode())
             digest.update(text)
     return digest.hexdigest()[:16]
@@ -74,6 +83,20 @@ def configure() -> str:
     if numba is not None:
         numba.config.CACHE_DIR = str(folder)
     return str(folder)
+
+
+# numba's options for every kernel, beside those a kernel sets itself (cache, inline, parallel).
+# no_cfunc_wrapper: the C-ABI entry that numba also generates for each compiled function serves only
+# first-class function values (none here); 30 small kernels compiled cold in one process, as callees of
+# one, took 2.92 and 2.89 s without it against 3.12 and 3.19 s with it (~8 ms each)
+KERNEL_OPTIONS: dict[str, Any] = {"no_cfunc_wrapper": True}
+
+
+def njit(*args: Any, **options: Any) -> Any:
+    """``numba.njit`` with :data:`KERNEL_OPTIONS`, for ``@njit(cache=True)`` in the modules that define kernels."""
+    import numba
+
+    return numba.njit(*args, **{**KERNEL_OPTIONS, **options})
 
 
 def cached(*kernels: object) -> bool:
@@ -153,7 +176,7 @@ def warm_plant(model_path: str | None = None, wait: float = 120.0) -> None:
     # them; 31.4 and 31.8 s before the watchdog's)
     xi, still = model.xi0.copy(), np.zeros(model.nv)
     xi_d = reference.integrate_reference(xi, still, config.dt)
-    reference.clamp_joints(xi_d, still.copy(), model.q_min + kc.joint_margin, model.q_max - kc.joint_margin)
+    reference.clamp_joints(xi_d, still.copy(), model.q_min, model.q_max)  # read-only limits, as the loop's
     reference.leash(xi_d, xi, *BRAKE_LEASH)
     limits = watchdog.bounds(config.watchdog)
     watchdog.check(limits, xi[0:3], EEPoses.at(model, xi, xi_d).g_0e, xi, xi_d, still)

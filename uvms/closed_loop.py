@@ -30,9 +30,10 @@ Sizes: n joints, nv = 6 + n, nq = 7 + n.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.control import period, reference, smc, watchdog
 from uvms.dynamics import current as water
 from uvms.integrator import rk4

@@ -26,9 +26,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.dynamics import bodies
 from uvms.dynamics import current as water
 from uvms.dynamics.total import solve_spd_into

@@ -20,7 +20,8 @@ write into the arrays they are given. Transposes are views (``A.T``): the same l
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from uvms._numba_cache import njit
 
 
 @njit(cache=True)
@@ -30,7 +31,7 @@ def put(out: np.ndarray, start: int, x: np.ndarray) -> None:
         out[start + i] = x[i]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def put_block(out: np.ndarray, A: np.ndarray) -> None:
     """out[:m, :k] = A for a matrix A (m, k) and a matrix out, in place."""
     for i in range(A.shape[0]):
@@ -56,7 +57,7 @@ def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def mv_into(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """A x into ``out`` (m,) for A (m, k) and x (k,); out is not x."""
     m, k = A.shape

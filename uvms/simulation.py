@@ -210,6 +210,8 @@ class Simulation:
         self._w_vehicle = np.full(6, kc.vehicle_weight)
         self._q_lo = self.model.q_min + kc.joint_margin
         self._q_hi = self.model.q_max - kc.joint_margin
+        for limit in (self._q_lo, self._q_hi):  # read-only as the model's limits: one compiled clamp_joints
+            limit.flags.writeable = False
         # the vehicle's inertia at F_b (it hardly changes with the arm) and the thrust its reference may use
         self._M_v = np.ascontiguousarray(total.mass_matrix(self.model, self._data, self._xi0)[0:6, 0:6])
         tl = config.smc.tau_limit

@@ -148,7 +148,7 @@ class WaypointTrajectory:
 
     def _theta(self, t: np.ndarray) -> np.ndarray:
         """Theta_d at times t, (N, 3) [rad]."""
-        return to_rpy(self.g_0e0[0:3, 0:3]) + self.orientation(t)
+        return to_rpy(np.ascontiguousarray(self.g_0e0[0:3, 0:3])) + self.orientation(t)
 
     def pose(self, t: float) -> np.ndarray:
         """The desired end-effector pose g_0e,d(t) in F_0, (4, 4)."""

@@ -74,7 +74,7 @@ def _numbers(values: Any) -> str:
 
 def _origin(parent: ET.Element, g: np.ndarray) -> None:
     """``<origin xyz rpy>`` of a 4x4 transform (URDF's rpy: R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    ET.SubElement(parent, "origin", xyz=_numbers(g[0:3, 3]), rpy=_numbers(to_rpy(g[0:3, 0:3])))
+    ET.SubElement(parent, "origin", xyz=_numbers(g[0:3, 3]), rpy=_numbers(to_rpy(np.ascontiguousarray(g[0:3, 0:3]))))
 
 
 def _shape(link: ET.Element, body: BodyParams, hull: np.ndarray | None) -> None:

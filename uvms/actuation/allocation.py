@@ -28,9 +28,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.actuation.thrusters import ThrusterSet
 
 RCOND = 1e-10  # relative cut-off of the singular values in T_F^+ (T_F loses rank as thrusters saturate)

@@ -31,9 +31,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.control.redundancy import arm_sigma_at_least, arm_sigma_min, arm_singular
 from uvms.control.reference import pose_error
 
@@ -145,11 +145,13 @@ def govern(
     if lag_v or lag_w:
         flags |= 8
     linalg.put(out, 0, linalg.mv(R_0e.T, v_0))
-    linalg.put(out, 3, linalg.mv(R_0e.T, w_0))
+    w_e = linalg.mv(R_0e.T, w_0)
+    for r in range(3):  # (linalg.put at the literal offset 3 would compile it for that literal alone)
+        out[3 + r] = w_e[r]
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _wait(x: np.ndarray, e: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, bool]:
     """The velocity x (3,) with all but its part that closes the gap e (3,) scaled from 1 at |e| = lo to 0 at hi."""
     n = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)

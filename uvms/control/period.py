@@ -26,9 +26,9 @@ Sizes: n joints, nv = 6 + n, nq = 7 + n.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.control import governor, redundancy, reference, vehicle
 from uvms.geometry.quaternion import rotation, to_rpy
 from uvms.kinematics.dh import body_jacobian, poses

@@ -22,9 +22,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 
 REFERENCE_PERIOD = 0.008  # s, the period at which the thesis' alpha_h was tuned
 
@@ -128,7 +128,7 @@ def arm_sigma_at_least(J: np.ndarray, sigma: float) -> bool:
     return spd_at_least(linalg.mm(Ja.T, Ja), sigma * sigma)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def arm_dexterity(sigma_min: float, sigma_arm: float) -> float:
     """Factor in (0, 1] for the vehicle weights: (sigma_min(J_arm) / sigma_arm)^2, capped at 1.
 
@@ -174,7 +174,7 @@ def weighted_pinv(J: np.ndarray, w: np.ndarray, sigma_0: float, mu_max: float) -
     return X.T.copy(), mu2
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def rate_bounds(
     q: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray, vehicle_limit: np.ndarray, rate: float, accel: float,
     lo: np.ndarray, hi: np.ndarray,

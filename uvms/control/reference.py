@@ -11,9 +11,9 @@ hard joint stops (:func:`clamp_joints`) and the vehicle's leash (:func:`leash`).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.geometry import quaternion, so3
 
 

@@ -23,9 +23,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.dynamics import bodies
 from uvms.dynamics.current import flow_of
 from uvms.geometry import quaternion, so3

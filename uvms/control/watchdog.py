@@ -15,7 +15,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+
+from uvms._numba_cache import njit
 
 if TYPE_CHECKING:
     from uvms.control.config import WatchdogConfig

@@ -10,8 +10,8 @@ F_i = M_A,i dV_r,i/dt + C_A,i(V_r,i) V_r,i, with V_r,i the body twist relative t
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.geometry.se3 import translation_adjoint_inverse
 from uvms.geometry.so3 import hat_block
 

@@ -26,9 +26,9 @@ compilation serves every arm.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.dynamics import added_mass, damping, restoring
 from uvms.geometry.quaternion import rotation
 from uvms.geometry.se3 import motion_cross
@@ -46,7 +46,7 @@ BODY_COLUMNS = 20
 VCB = 11  # the row of the 6-vectors of :func:`buffers` that :func:`_prepare` leaves R_0b^T v_c in
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     """out[:ncol] += J[:, :ncol]^T x for one body's Jacobian J (6, 6 + n)."""
     for c in range(ncol):
@@ -56,7 +56,7 @@ def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
         out[c] += s
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _add_JtAB(J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A B for a body Jacobian J (6, 6 + n), A (6, 6), B (6, 6 + n); AB is scratch."""
     for r in range(6):
@@ -73,7 +73,7 @@ def _add_JtAB(J: np.ndarray, A: np.ndarray, B: np.ndarray, ncol: int, AB: np.nda
             out[a, c] += s
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.ndarray) -> None:
     """out[:ncol, :ncol] += J^T A J for a symmetric A (6, 6); AJ (6, 6 + n) is scratch."""
     for r in range(6):
@@ -92,7 +92,7 @@ def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.n
                 out[c, a] += s
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -149,7 +149,7 @@ def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes, vcb):
             a_c[r] -= R_0b[0, r] * cd[0] + R_0b[1, r] * cd[1] + R_0b[2, r] * cd[2]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _changing(flow: np.ndarray) -> bool:
     """Whether the water accelerates along the vehicle's path or by itself (rows c_dot, a_f of a flow)."""
     for r in range(1, 3):
@@ -159,7 +159,7 @@ def _changing(flow: np.ndarray) -> bool:
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
     """Froude-Krylov wrench rho nabla_i R_i0 a_f at CB on one body, at its origin, in F_i (see ``current``)."""
     lift = env[1] * row[VOLUME]
@@ -173,7 +173,7 @@ def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
     damping.wrench_at_origin(F, row[R_CB], out)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _prepare(dh, xi, zeta, flow, buf):
     """The shared first half (:func:`_kinematics`) of :func:`bias` and :func:`terms` into ``buf`` (:func:`buffers`).
 
@@ -184,14 +184,14 @@ def _prepare(dh, xi, zeta, flow, buf):
     return R_0b, R_b, J, zeta_r, a_c
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _restoring(R_0b, R_bi, row, env, up, scratch, W):
     """Gravity plus buoyancy wrench W on one body (eq. 2.113), from its parameter row."""
     _body_up(R_0b, R_bi, up)
     restoring.wrench(up, row[MASS], row[VOLUME], row[R_CG], row[R_CB], env, scratch, W)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
     """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
     for r in range(3):
@@ -270,7 +270,8 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
         X[k, 0] = o[1] * z[2] - o[2] * z[1]
         X[k, 1] = o[2] * z[0] - o[0] * z[2]
         X[k, 2] = o[0] * z[1] - o[1] * z[0]
-        linalg.put(X[k], 3, z)
+        for r in range(3):  # (linalg.put with a constant offset would compile it once more for that literal)
+            X[k, 3 + r] = z[r]
     Csum[:, :] = 0.0
     fsum[:] = 0.0
     w_max = 0.0
@@ -338,7 +339,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
                 for c in range(6):
                     Csum[r, c] += Mt[r, c]
             continue
-        _add_JtX(Ji, F, 6, fsum)
+        _add_JtX(Ji, F, F.shape[0], fsum)  # the six vehicle columns (a literal 6 would compile _add_JtX again)
         _add_congruence(Ji, Mt, AJ, Csum)
         _matvec6(Csum, X[i - 1], CX[i - 1])
         s = 0.0
@@ -362,14 +363,14 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
     return w_max
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _body_current(R_0b: np.ndarray, vc: np.ndarray, out: np.ndarray) -> None:
     """R_0b^T v_c: the current's velocity in F_b's axes."""
     for r in range(3):
         out[r] = R_0b[0, r] * vc[0] + R_0b[1, r] * vc[1] + R_0b[2, r] * vc[2]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _add_congruence(J: np.ndarray, A: np.ndarray, AJ: np.ndarray, out: np.ndarray) -> None:
     """Add Ad^T A Ad to out (6, 6) for a symmetric A (6, 6), Ad = J[:, :6] = Ad_{g_bi}^-1 (lower left block 0)."""
     for r in range(6):
@@ -420,7 +421,7 @@ def _jdot_times(
             P[r] += x[c] * J[r, c]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _damp(x: np.ndarray, r_cg: np.ndarray, dd: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
     """One body's damping at CG (eq. 2.122) times a twist x at its origin: Ad^-T diag(dd) Ad^-1 x into out."""
     damping.cg_twist(x, r_cg, scratch)

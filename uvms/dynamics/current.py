@@ -57,8 +57,8 @@ import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.geometry.quaternion import rotation_matrix
 from uvms.geometry.so3 import hat
 

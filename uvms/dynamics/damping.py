@@ -8,10 +8,11 @@ wrench at CG is moved to the body frame origin with Ad_{g_ici}^{-T} (eq. 2.121).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from uvms._numba_cache import njit
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def cg_twist(V: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     """Twist at the point r of the body, Ad_{g_ici}^{-1} V = [v + w x r; w] (eqs. 2.75, 2.77)."""
     out[0] = V[0] + V[4] * r[2] - V[5] * r[1]
@@ -29,7 +30,7 @@ def diagonal(d_lin: np.ndarray, d_quad: np.ndarray, Vc: np.ndarray, out: np.ndar
         out[k] = d_lin[k] + d_quad[k] * abs(Vc[k])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def wrench_at_origin(f: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     """Add Ad_{g_ici}^{-T} F_c = [f; n + r x f] (eq. 2.78) of a wrench F_c = [f; n] at point r to ``out``."""
     out[0] += f[0]

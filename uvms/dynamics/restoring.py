@@ -14,8 +14,8 @@ roll/pitch restoring moment (known_deviations 1 of the reference parameter file)
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.dynamics.damping import wrench_at_origin
 
 

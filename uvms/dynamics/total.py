@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.dynamics import bodies
 from uvms.dynamics.current import flow_of
 from uvms.geometry.quaternion import xi_to_pin
@@ -48,14 +48,14 @@ class DynamicsTerms:
     Xi: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Solve A x = b for a symmetric positive definite A (Cholesky, in place on a copy)."""
     n = A.shape[0]
     solve_spd_into(A, b, out, np.empty((n, n)), np.empty(n))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def solve_spd_into(A: np.ndarray, b: np.ndarray, out: np.ndarray, L: np.ndarray, y: np.ndarray) -> None:
     """:func:`_solve_spd` with its scratch L (n, n) and y (n,) (overwritten; only L's lower triangle is used)."""
     if not linalg.cholesky(A, 0.0, L):

@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from uvms._numba_cache import njit
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _product(a0: float, a1: float, a2: float, a3: float, b: np.ndarray, out: np.ndarray) -> None:
     """[a0, a1, a2, a3] * b into ``out``; b is read before anything is written."""
     b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
@@ -34,7 +35,7 @@ def mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     _product(a[0], a[1], a[2], a[3], b, out)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def conjugate_mul(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """Q_bar_a * b into ``out`` (4,): the rotation from frame a to frame b, seen from a (eqs. 2.5-2.6).
 

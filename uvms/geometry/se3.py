@@ -7,8 +7,8 @@ F_b to F_a.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.geometry.quaternion import rotation
 from uvms.geometry.so3 import hat
 
@@ -36,7 +36,7 @@ def adjoint_inverse(g: np.ndarray) -> np.ndarray:
 def translation_adjoint_inverse(r: np.ndarray) -> np.ndarray:
     """Ad_{g_ici}^{-1} of eqs. 2.75-2.76 for a pure offset r (same axes): [[I, -r^], [0, I]]."""
     Ad = np.eye(6)
-    Ad[0:3, 3:6] = -hat(r)
+    Ad[0:3, 3:6] = -hat(np.array(r, dtype=float))  # writeable, as the kernels' calls: one compiled signature
     return Ad
 
 
@@ -44,8 +44,11 @@ def translation_adjoint_inverse(r: np.ndarray) -> np.ndarray:
 def homogeneous(pq: np.ndarray) -> np.ndarray:
     """The transform g (4, 4) of a pose pq = [p (3), Q (4)] (Q scalar first, normalised by ``rotation``)."""
     g = np.zeros((4, 4))
-    rotation(pq[3:7], g[0:3, 0:3])
+    R = np.empty((3, 3))  # C-contiguous, as the other calls of rotation: one compiled signature
+    rotation(pq[3:7], R)
     for r in range(3):
+        for c in range(3):
+            g[r, c] = R[r, c]
         g[r, 3] = pq[r]
     g[3, 3] = 1.0
     return g

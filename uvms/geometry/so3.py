@@ -10,12 +10,12 @@ included.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.geometry import quaternion
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def hat_block(out: np.ndarray, r0: int, c0: int, x: float, y: float, z: float) -> None:
     """Write [x, y, z]^ into the 3x3 block of ``out`` at (r0, c0); the block's diagonal is left as it is."""
     out[r0 + 0, c0 + 1] = -z

@@ -20,9 +20,9 @@ V_0i of F_i. Every size is read from the arrays passed in, so one compiled kerne
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.geometry.quaternion import rotation
 from uvms.geometry.se3 import motion_cross
 
@@ -104,7 +104,7 @@ def chain_from_dh(dh: np.ndarray) -> np.ndarray:
     return rows
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _axis_rotation(row: np.ndarray, q: float, out: np.ndarray) -> None:
     """Rot(a, q) = cos q I + sin q a^ + (1 - cos q) a a^T (Rodrigues) for the unit axis a of ``row``."""
     c = np.cos(q)
@@ -222,7 +222,7 @@ def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, J: np.nda
         body_jacobian(R_b, p_b, axes, i, J[i])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def body_jacobian(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, i: int, J: np.ndarray) -> None:
     """The body Jacobian J_i0 of eq. 2.48 of body i (0 = the vehicle, n = the end effector) into J (6, 6 + n).
 
@@ -321,6 +321,8 @@ def ee_poses(chain: np.ndarray, xi: np.ndarray, g_be: np.ndarray, g_0e: np.ndarr
     g_be[3, 3] = 1.0
     g_0e[3, 3] = 1.0
     linalg.put_block(g_be, R_b[n])
-    linalg.put(g_be[:, 3], 0, p_b[n])
     linalg.put_block(g_0e, linalg.mm(R_0b, R_b[n]))
-    linalg.put(g_0e[:, 3], 0, xi[0:3] + linalg.mv(R_0b, p_b[n]))
+    p_0e = linalg.mv(R_0b, p_b[n])
+    for r in range(3):  # (linalg.put into a column would compile it for that layout)
+        g_be[r, 3] = p_b[n, r]
+        g_0e[r, 3] = xi[r] + p_0e[r]

@@ -6,12 +6,12 @@ Mesh: vertices ``V`` (nv, 3) float64, faces ``F`` (nf, 3) int64, metres.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def triangle_bounds(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounding box of every triangle: (lower, upper) corners, (nf, 3) each [m]."""
     nf = F.shape[0]
@@ -143,7 +143,7 @@ def _box_dist2(boxes: np.ndarray, node: int, p0: float, p1: float, p2: float) ->
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _nearest_dist2(
     V: np.ndarray, F: np.ndarray, boxes: np.ndarray, nodes: np.ndarray, order: np.ndarray, p: np.ndarray, r: float
 ) -> float:

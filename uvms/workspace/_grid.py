@@ -11,9 +11,9 @@ overlaps it). Mesh: vertices ``V`` (nv, 3) float64, faces ``F`` (nf, 3) int64, m
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from uvms import linalg
+from uvms._numba_cache import njit
 from uvms.workspace._bvh import triangle_bounds
 from uvms.workspace._predicates import edge_side, orient3d
 
@@ -22,7 +22,7 @@ INSIDE = 1
 BOUNDARY = 2
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def ray_crossing(V: np.ndarray, F: np.ndarray, t: int, p: np.ndarray) -> int:
     """How the ray from p along +x meets triangle t: 0 not at all, 1 ahead, 2 p lies on t."""
     i0, i1, i2 = F[t, 0], F[t, 1], F[t, 2]
@@ -44,7 +44,7 @@ def ray_crossing(V: np.ndarray, F: np.ndarray, t: int, p: np.ndarray) -> int:
     return 1 if o == s0 else 0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def column_contains(
     V: np.ndarray, F: np.ndarray, col_start: np.ndarray, col_tris: np.ndarray, col: int, p: np.ndarray
 ) -> bool:

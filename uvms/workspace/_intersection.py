@@ -7,12 +7,12 @@ crosses the other, decided by exact orient3d signs.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from uvms._numba_cache import njit
 from uvms.workspace._predicates import orient3d
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _segment_crosses_triangle(V: np.ndarray, s0: int, s1: int, a: int, b: int, c: int) -> bool:
     """Whether segment (s0, s1) properly crosses the interior of triangle (a, b, c)."""
     p0 = V[s0]
@@ -28,7 +28,7 @@ def _segment_crosses_triangle(V: np.ndarray, s0: int, s1: int, a: int, b: int, c
     return e0 != 0 and e0 == e1 and e1 == e2
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _triangles_intersect(V: np.ndarray, F: np.ndarray, t: int, u: int) -> bool:
     """Proper intersection of two triangles beyond the vertices they share."""
     shared = 0

@@ -9,7 +9,8 @@ exactly one of the triangles around it. Vertices ``V`` (nv, 3) float64, metres.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from uvms._numba_cache import njit
 
 _EPS = 2.0**-53
 # Shewchuk's static error bounds (Adaptive Precision Floating-Point Arithmetic, 1997).
@@ -22,7 +23,7 @@ _SPLITTER = 134217729.0  # 2^27 + 1, Dekker's split of a double into two 26-bit 
 _PERMS = np.array([[0, 1, 2, 1], [0, 2, 1, -1], [1, 0, 2, -1], [1, 2, 0, 1], [2, 0, 1, 1], [2, 1, 0, -1]])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _two_sum(a: float, b: float) -> tuple[float, float]:
     x = a + b
     bv = x - a
@@ -30,7 +31,7 @@ def _two_sum(a: float, b: float) -> tuple[float, float]:
     return x, (a - av) + (b - bv)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _two_prod(a: float, b: float) -> tuple[float, float]:
     x = a * b
     c = _SPLITTER * a
@@ -43,7 +44,7 @@ def _two_prod(a: float, b: float) -> tuple[float, float]:
     return x, alo * blo - err
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _expansion_sign(terms: np.ndarray, n: int) -> int:
     """Exact sign of sum(terms[:n]) by Shewchuk's Grow-Expansion (terms are overwritten)."""
     m = 0
@@ -62,7 +63,7 @@ def _expansion_sign(terms: np.ndarray, n: int) -> int:
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _orient2d_exact(ay: float, az: float, by: float, bz: float, py: float, pz: float) -> int:
     # (a - p) x (b - p) = ay bz - ay pz - py bz - az by + az py + pz by: six exact products.
     t = np.empty(12)
@@ -72,7 +73,7 @@ def _orient2d_exact(ay: float, az: float, by: float, bz: float, py: float, pz: f
     t[6], t[7] = _two_prod(-az, by)
     t[8], t[9] = _two_prod(az, py)
     t[10], t[11] = _two_prod(pz, by)
-    return _expansion_sign(t, 12)
+    return _expansion_sign(t, t.shape[0])  # all 12 (a literal would compile _expansion_sign for it)
 
 
 @njit(cache=True)
@@ -103,7 +104,7 @@ def edge_side(ay: float, az: float, by: float, bz: float, py: float, pz: float) 
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _orient3d_exact(V: np.ndarray, ia: int, ib: int, ic: int, p: np.ndarray) -> int:
     """Exact sign of det[a - p; b - p; c - p] = det[[a, 1], [b, 1], [c, 1], [p, 1]]."""
     t = np.empty(96)
@@ -122,7 +123,8 @@ def _orient3d_exact(V: np.ndarray, ia: int, ib: int, ic: int, p: np.ndarray) -> 
             t[n], t[n + 1] = _two_prod(h, vals[2])
             t[n + 2], t[n + 3] = _two_prod(lo, vals[2])
             n += 4
-    return _expansion_sign(t, n)
+    # all 96 terms (n itself: numba types its first value, a literal 0, and compiled a call for that too)
+    return _expansion_sign(t, t.shape[0])
 
 
 @njit(cache=True)
