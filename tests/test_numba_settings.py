@@ -140,3 +140,19 @@ def test_a_kernel_without_a_python_entry_is_named_only_inside_kernels():
     assert _python_references(ast.parse("from m import k\n@njit\ndef a(x):\n    return k(x)\nb = m.k(1)\n"), {"k"}) == [
         5
     ]
+
+
+def test_no_kernel_copies_with_ascontiguousarray():
+    """numba compiles ``np.ascontiguousarray`` anew for each array type in each process (~0.45 s of a first start
+    against ~0.2 s for ``.copy()``, which gives the same C-contiguous copy of a slice)."""
+    root = Path(uvms.__file__).parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text())):
+            if _is_kernel(fn):
+                found += [
+                    f"{path.relative_to(root)}:{node.lineno}"
+                    for node in ast.walk(fn)
+                    if isinstance(node, ast.Attribute) and node.attr == "ascontiguousarray"
+                ]
+    assert not found, "\n".join(found)

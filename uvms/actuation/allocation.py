@@ -90,7 +90,7 @@ def _allocate(T, T_pinv, u_min, u_max, tau, u, saturated, wrench):
                 rest -= T[:, i] * u[i]
         if free.size == 0:
             break
-        u[free] = np.linalg.pinv(np.ascontiguousarray(T[:, free]), RCOND) @ rest
+        u[free] = np.linalg.pinv(T[:, free].copy(), RCOND) @ rest
     for i in range(n):  # what LIMIT_TOL let through
         u[i] = min(max(u[i], u_min[i]), u_max[i])
     linalg.put(wrench, 0, T @ u)

@@ -89,12 +89,12 @@ def govern(
             band_angle_lo, band_angle_hi, sigma_0, sigma_1].
         out: the limited twist (6,).
     """
-    R_be = np.ascontiguousarray(g_be[0:3, 0:3])
-    p_be = np.ascontiguousarray(g_be[0:3, 3])
+    R_be = g_be[0:3, 0:3].copy()
+    p_be = g_be[0:3, 3].copy()
     psi = np.arctan2(R_be[1, 2], R_be[0, 2])  # eq. 3.60
     # the lag: commanded minus measured pose, in F_0
     e = pose_error(pq_cmd, g_0e)
-    R_0e_meas = np.ascontiguousarray(g_0e[0:3, 0:3])
+    R_0e_meas = g_0e[0:3, 0:3].copy()
     e_pos = linalg.mv(R_0e_meas, e[0:3])
     e_rot = linalg.mv(R_0e_meas, e[3:6])
     V_vehicle = linalg.mv(J[:, 0:6], nu)

@@ -88,7 +88,7 @@ def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
         (sigma_min, u_min (6,)): the end-effector body twist (tool frame) the arm can produce
         least of; u_min is a unit vector in the twist coordinates [v, w].
     """
-    Ja = np.ascontiguousarray(J[:, 6:])
+    Ja = J[:, 6:].copy()
     if Ja.shape[1] >= 6:
         lam, U = np.linalg.eigh(linalg.mm(Ja, Ja.T))
         return np.sqrt(max(lam[0], 0.0)), U[:, 0].copy()
@@ -101,7 +101,7 @@ def arm_singular(J: np.ndarray) -> tuple[float, np.ndarray]:
 @njit(cache=True)
 def arm_sigma_min(J: np.ndarray) -> float:
     """The arm's smallest singular value of :func:`arm_singular` alone (cheaper)."""
-    Ja = np.ascontiguousarray(J[:, 6:])
+    Ja = J[:, 6:].copy()
     if Ja.shape[1] >= 6:
         return np.sqrt(max(np.linalg.eigvalsh(linalg.mm(Ja, Ja.T))[0], 0.0))
     return np.sqrt(max(np.linalg.eigvalsh(linalg.mm(Ja.T, Ja))[0], 0.0))
@@ -122,7 +122,7 @@ def spd_at_least(A: np.ndarray, t: float) -> bool:
 @njit(cache=True)
 def arm_sigma_at_least(J: np.ndarray, sigma: float) -> bool:
     """Whether the arm's smallest singular value (:func:`arm_sigma_min`) is above sigma, by :func:`spd_at_least`."""
-    Ja = np.ascontiguousarray(J[:, 6:])
+    Ja = J[:, 6:].copy()
     if Ja.shape[1] >= 6:
         return spd_at_least(linalg.mm(Ja, Ja.T), sigma * sigma)
     return spd_at_least(linalg.mm(Ja.T, Ja), sigma * sigma)

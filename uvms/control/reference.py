@@ -66,7 +66,7 @@ def integrate_reference(xi_d: np.ndarray, zeta_d: np.ndarray, dt: float) -> np.n
 @njit(cache=True)
 def pose_error(pq_cmd: np.ndarray, g_ref: np.ndarray) -> np.ndarray:
     """[R_ref^T (p_cmd - p_ref); log(R_ref^T R_cmd)], the commanded pose seen from the reference, (6,)."""
-    R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
+    R_ref = g_ref[0:3, 0:3].copy()
     e = np.empty(6)
     linalg.put(e, 0, linalg.mv(R_ref.T, pq_cmd[0:3] - g_ref[0:3, 3]))
     R_cmd = np.empty((3, 3))
@@ -99,7 +99,7 @@ def clik(
             slipped = True
     if slipped:
         # pq_cmd <- g_ref exp(e) with the decoupled error: p = p_ref + R_ref e_p, R = R_ref exp(e_r)
-        R_ref = np.ascontiguousarray(g_ref[0:3, 0:3])
+        R_ref = g_ref[0:3, 0:3].copy()
         linalg.put(pq_cmd, 0, g_ref[0:3, 3] + linalg.mv(R_ref, e[0:3]))
         Q_ref, Q_e = np.empty(4), np.empty(4)
         quaternion.quaternion_of(R_ref, Q_ref)

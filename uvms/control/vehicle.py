@@ -228,7 +228,7 @@ def _command(g_be, V_e, rpy, nu_prev, p_bs, wi_radius, inside, exit_soon, flags,
         scalars[5],
     )
     k_rp, limit, accel, T = vectors[0, 0:2], vectors[1], vectors[2], vectors[3]
-    R_be = np.ascontiguousarray(g_be[0:3, 0:3])
+    R_be = g_be[0:3, 0:3].copy()
     p_be = g_be[0:3, 3].copy()
     v_e_b = linalg.mv(R_be, V_e[0:3])
     w_e_b = linalg.mv(R_be, V_e[3:6])
