@@ -23,7 +23,13 @@ of its own: inlined, every caller would type it again (``uvms.geometry.so3``).
 
 Every kernel is declared with this module's :func:`njit`, numba's with the package's options: it
 generates no C-callable wrapper, which numba builds for each compiled function so that it can be
-passed around as a first-class function value (no kernel here is).
+passed around as a first-class function value (no kernel here is). A kernel that only kernels
+call also sets ``no_cpython_wrapper=True``: numba then builds no entry from Python for it either
+(called from Python it would crash the process, so ``tests/test_numba_settings.py`` holds every
+reference to such a kernel inside kernels). A kernel compiles once per distinct argument type, a
+constant integer argument being a type of its own (numba compiles a kernel for each literal it is
+called with from a kernel): the kernels pass run-time integers and arrays of one layout and
+writability where they can.
 """
 
 from __future__ import annotations
