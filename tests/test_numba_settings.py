@@ -74,7 +74,7 @@ def test_no_kernel_assigns_an_array_into_a_slice():
     found = []
     for path in sorted(root.rglob("*.py")):
         for fn in ast.walk(ast.parse(path.read_text())):
-            if isinstance(fn, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in fn.decorator_list):
+            if _is_kernel(fn):
                 found += [f"{path.relative_to(root)}:{s.lineno}: {ast.unparse(s)}" for s in _slice_assignments(fn)]
     assert not found, "\n".join(found)
     # and the check sees one

@@ -26,7 +26,12 @@ from uvms._numba_cache import njit
 
 @njit(cache=True)
 def put(out: np.ndarray, start: int, x: np.ndarray) -> None:
-    """out[start:start + k] = x for a vector x (k,) and a vector out, in place."""
+    """out[start:start + k] = x for a vector x (k,) and a vector out, in place.
+
+    Kernels call it at offset 0 or a run-time offset, into C-contiguous vectors: numba compiles a
+    kernel once more for each constant integer a kernel passes it and for each array layout (a
+    few elements at another constant offset, or into a column, are written in a loop instead).
+    """
     for i in range(x.shape[0]):
         out[start + i] = x[i]
 

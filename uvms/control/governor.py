@@ -146,7 +146,7 @@ def govern(
         flags |= 8
     linalg.put(out, 0, linalg.mv(R_0e.T, v_0))
     w_e = linalg.mv(R_0e.T, w_0)
-    for r in range(3):  # (linalg.put at the literal offset 3 would compile it for that literal alone)
+    for r in range(3):  # not linalg.put at offset 3 (its docstring)
         out[3 + r] = w_e[r]
     return flags
 

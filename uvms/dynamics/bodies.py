@@ -270,7 +270,7 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
         X[k, 0] = o[1] * z[2] - o[2] * z[1]
         X[k, 1] = o[2] * z[0] - o[0] * z[2]
         X[k, 2] = o[0] * z[1] - o[1] * z[0]
-        for r in range(3):  # (linalg.put with a constant offset would compile it once more for that literal)
+        for r in range(3):  # not linalg.put at offset 3 (its docstring)
             X[k, 3 + r] = z[r]
     Csum[:, :] = 0.0
     fsum[:] = 0.0

@@ -323,6 +323,6 @@ def ee_poses(chain: np.ndarray, xi: np.ndarray, g_be: np.ndarray, g_0e: np.ndarr
     linalg.put_block(g_be, R_b[n])
     linalg.put_block(g_0e, linalg.mm(R_0b, R_b[n]))
     p_0e = linalg.mv(R_0b, p_b[n])
-    for r in range(3):  # (linalg.put into a column would compile it for that layout)
+    for r in range(3):  # not linalg.put into a column (its docstring)
         g_be[r, 3] = p_b[n, r]
         g_0e[r, 3] = xi[r] + p_0e[r]
