@@ -143,12 +143,13 @@ class SimulationBatch:
         """
         N, m, sim = self.n, self.model, self._sim
         try:
-            raw = np.broadcast_to(np.asarray(np.zeros(6) if ee_twist is None else ee_twist, dtype=float), (N, 6))
+            raw = np.asarray(np.zeros(6) if ee_twist is None else ee_twist, dtype=float)
+            if raw.shape != (N, 6):
+                raw = np.broadcast_to(raw, (N, 6))
         except (TypeError, ValueError):
             raise CommandError(f"expected (N = {N}, 6) or (6,) numbers, got {ee_twist!r}", loc=("twist",)) from None
-        bad = ~np.isfinite(raw).all(axis=1)
-        if bad.any():
-            first = int(np.flatnonzero(bad)[0])
+        if not np.isfinite(raw).all():
+            first = int(np.flatnonzero(~np.isfinite(raw).all(axis=1))[0])
             raise CommandError(f"expected finite numbers, got {raw[first].tolist()}", loc=("twist", first))
         old = self._a
         kc = self.config.kinematic
@@ -162,7 +163,7 @@ class SimulationBatch:
         rare = self.estop | (tripped & ~moving) | blown
         if m.thrusters is not None:
             rare[:] = True
-        for k in np.flatnonzero(tripped & moving & ~rare).tolist():
+        for k in _where(tripped & moving & ~rare):
             rare[k] = not _at_rest(old["zeta"][k])
         active = ~rare
         new = {key: np.empty_like(v) for key, v in old.items()}
@@ -171,7 +172,8 @@ class SimulationBatch:
         water = sim._water
         flying = np.flatnonzero(active)
         periods = old["water_period"][flying]
-        for p in np.unique(periods).tolist():
+        # one period in the common case (no UVMS reset on its own), found without sorting
+        for p in periods[:1].tolist() if (periods == periods[:1]).all() else np.unique(periods).tolist():
             rows = flying[periods == p]
             after, uniform[rows] = water.advance(WaterState(p, old["water_values"][rows[0]]))
             new["water_period"][rows] = after.period
@@ -194,12 +196,12 @@ class SimulationBatch:
         if self.threads is not None:
             numba.set_num_threads(self.threads)  # for this thread's parallel calls only
         closed_loop.advance_many(*args)
-        for k in np.flatnonzero(active & (status < 0)).tolist():
+        for k in _where(active & (status < 0)):
             self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
             active[k] = False
         if mode == closed_loop.DYNAMIC:
             # a joint on its stop: Simulation.step's impulse, and the watchdog after it
-            for k in np.flatnonzero(active & stop.any(axis=1)).tolist():
+            for k in _where(active & stop.any(axis=1)):
                 new["zeta"][k] = sim._stopped(new["xi"][k], zeta_free[k], new["zeta"][k])
                 check[k] = watchdog._first_violation(
                     sim._watchdog_limits, new["pq_cmd"][k, 0:3], new["poses"][k, 1], new["xi"][k], new["xi_d"][k],
@@ -215,14 +217,14 @@ class SimulationBatch:
         new["holding"][sel] = False
         new["actuators_off"][sel] = False
         self._trip[sel] = ""
-        for k in np.flatnonzero(active & (check >= 0)).tolist():
+        for k in _where(active & (check >= 0)):
             self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
         if not active.all():
             for key, v in new.items():
                 v[~active] = old[key][~active]
         self._a = new
-        for k in np.flatnonzero(rare & ~blown).tolist():
+        for k in _where(rare & ~blown):
             sim.restore(self.state(k))
             sim.estop = bool(self.estop[k])
             try:
@@ -287,3 +289,8 @@ class SimulationBatch:
     def diverged(self) -> list[str]:
         """Why a UVMS's plant blew up ('' = it did not); such a UVMS waits for :meth:`reset`."""
         return self._diverged.tolist()
+
+
+def _where(mask: np.ndarray) -> list[int]:
+    """The indices where ``mask`` is set; in the common case, none, at the cost of one test."""
+    return np.flatnonzero(mask).tolist() if mask.any() else []

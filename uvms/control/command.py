@@ -65,8 +65,8 @@ def tool_twists(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`tool_twist` of N twists at once, row k with R_0b[k] and R_be[k] (N, 3, 3): the same bits.
 
-    The same arithmetic in the same order, on columns of N numbers (numpy rounds each elementwise
-    product, sum and root as Python's floats do): ``uvms.SimulationBatch`` resolves its pilots'
+    The same arithmetic in the same order, on arrays of all N twists (numpy rounds each elementwise
+    product, sum, quotient and root as Python's floats do): ``uvms.SimulationBatch`` resolves its pilots'
     twists with it in one pass instead of N calls. ``twists`` (N, 6) must be finite (the caller's
     check, which names the row); R_0b is read for "world" only.
 
@@ -77,22 +77,20 @@ def tool_twists(
         CommandError: an unknown frame.
     """
     _check_frame(frame)
-    vx, vy, vz, wx, wy, wz = np.asarray(twists, dtype=float).T
-    n_v = np.sqrt(vx * vx + vy * vy + vz * vz)
-    n_w = np.sqrt(wx * wx + wy * wy + wz * wz)
+    # rows [v; w] (N, 2, 3): each elementwise operation below is one of tool_twist's on all 2N 3-vectors
+    T = np.asarray(twists, dtype=float).reshape(-1, 2, 3)
+    sq = T * T
+    norms = np.sqrt(sq[..., 0] + sq[..., 1] + sq[..., 2])  # (N, 2): |v|, |w| of the twist as given
     if frame != "tool":
-        # R^T v as tool_twist sums it: row j of R^T is column j of R
+        # R^T x as tool_twist sums it: element j is R[0, j] x_0 + R[1, j] x_1 + R[2, j] x_2
         for R in (R_0b, R_be) if frame == "world" else (R_be,):
-            R = np.asarray(R)
-            a, d, g, b, e, h, c, f, i = (R[:, r, j] for j in range(3) for r in range(3))
-            vx, vy, vz = a * vx + d * vy + g * vz, b * vx + e * vy + h * vz, c * vx + f * vy + i * vz
-            wx, wy, wz = a * wx + d * wy + g * wz, b * wx + e * wy + h * wz, c * wx + f * wy + i * wz
-    over_v, over_w = n_v > limits[0], n_w > limits[1]
-    with np.errstate(divide="ignore"):  # a zero norm is not over its limit: its quotient is not used
-        k_v = np.where(over_v, limits[0] / n_v, 1.0)
-        k_w = np.where(over_w, limits[1] / n_w, 1.0)
-    V = np.stack([vx * k_v, vy * k_v, vz * k_v, wx * k_w, wy * k_w, wz * k_w], axis=1)
-    return V, over_v | over_w
+            R = np.asarray(R)[:, None]
+            T = R[..., 0, :] * T[..., 0:1] + R[..., 1, :] * T[..., 1:2] + R[..., 2, :] * T[..., 2:3]
+    bound = np.array(limits, dtype=float)
+    # tool_twist's factor: limit / norm over the limit, else limit / limit, which is 1.0 exactly (limits > 0)
+    k = bound / np.maximum(norms, bound)
+    over = norms > bound
+    return (T * k[..., None]).reshape(-1, 6), over[:, 0] | over[:, 1]
 
 
 def _check_frame(frame: str) -> None:
