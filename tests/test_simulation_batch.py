@@ -12,7 +12,7 @@ import pytest
 
 import uvms
 from uvms.control.config import ControlConfig
-from uvms.errors import CommandError
+from uvms.errors import CommandError, ConfigError
 from uvms.simulation import LoopState, Simulation
 from uvms.simulation_batch import SimulationBatch
 
@@ -150,3 +150,55 @@ def test_a_uvms_whose_plant_blows_up_waits_at_its_last_state_with_the_reason():
     _same(batch.state(0), before, "not stepped again")
     batch.reset(0)
     assert batch.diverged == ["", str(err.value)] and batch.t[0] == 0.0
+
+
+def test_each_uvms_flies_its_own_current_as_a_simulation_set_to_it():
+    rng = np.random.default_rng(5)
+    currents = rng.uniform(-0.6, 0.6, (N, 3))
+    currents[2] = 0.0
+    # from the Gauss-Markov water too: a set current replaces the setting's, as on a Simulation
+    cfg = ControlConfig.of_model(uvms.load_model())
+    cfg = cfg.replace(current=cfg.current.replace(kind="gauss_markov"))
+    for config in (None, cfg):
+        batch = SimulationBatch(N, config=config)
+        sims = [Simulation(config=config) for _ in range(N)]
+        _fly(batch, sims, _twists(30, 8), "tool")
+        batch.current = currents
+        for sim, c in zip(sims, currents, strict=True):
+            sim.current = c
+        assert np.array_equal(batch.current, [s.current for s in sims])
+        # UVMS 3 is e-stopped on its own current (Simulation's path for that row)
+        _fly(batch, sims, _twists(150, 6), "tool", estop={3: (40, 100)})
+    # one UVMS's current changes: its water starts afresh, the others keep theirs
+    currents[1] = [0.0, -0.3, 0.1]
+    batch.current = currents
+    sims[1].current = currents[1]
+    _fly(batch, sims, _twists(60, 7), "world")
+    assert np.array_equal(batch.current, [s.current for s in sims])
+    assert np.array_equal(batch.simulation(1).current, currents[1]) and batch.simulation(1).t == batch.t[1]
+    # a vehicle with thrusters: every row takes Simulation's path, each with its own current
+    rov = uvms.load_model("bluerov2-alpha5")
+    batch = SimulationBatch(N, model=rov)
+    sims = [Simulation(rov) for _ in range(N)]
+    batch.current = currents
+    for sim, c in zip(sims, currents, strict=True):
+        sim.current = c
+    _fly(batch, sims, _twists(40, 9, 0.3), "tool")
+
+
+def test_a_batch_refuses_a_bad_current_and_changes_nothing():
+    batch = SimulationBatch(3)
+    before = batch.current
+    bad = (
+        ([0.1, 0.2], CommandError, ("current",)),
+        ([[0.0, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0, 0.0]], CommandError, ("current", 1)),
+        ([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [6.0, 0.0, 0.0]], ConfigError, ("current", 2)),
+    )
+    for value, error, loc in bad:
+        with pytest.raises(error) as err:
+            batch.current = value
+        assert err.value.loc == loc
+    assert "5.0 m/s" in str(err.value)
+    assert np.array_equal(batch.current, before)
+    batch.current = [0.2, 0.0, 0.0]  # (3,): the same for all
+    assert np.array_equal(batch.current, [[0.2, 0.0, 0.0]] * 3)

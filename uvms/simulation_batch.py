@@ -25,8 +25,8 @@ from uvms import closed_loop
 from uvms.control import redundancy, vehicle, watchdog
 from uvms.control.command import tool_twists
 from uvms.control.config import ControlConfig
-from uvms.dynamics.current import WaterState
-from uvms.errors import CommandError, SimulationDiverged
+from uvms.dynamics.current import Water, WaterState
+from uvms.errors import CommandError, ConfigError, SimulationDiverged
 from uvms.geometry.quaternion import rotation_matrix
 from uvms.integrator import diverged
 from uvms.model import Model
@@ -72,6 +72,9 @@ class SimulationBatch:
         # why each holds, and why each blew up ("" = not): object arrays, so a step tests them at once
         self._trip = np.full(self.n, "", dtype=object)
         self._diverged = np.full(self.n, "", dtype=object)
+        # each UVMS's own constant current (:attr:`current`) and its v_c (N, 3), or None: the setting's for all
+        self._waters: list[Water] | None = None
+        self._currents = np.zeros((0, 3))
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
@@ -128,9 +131,69 @@ class SimulationBatch:
 
     def simulation(self, k: int) -> Simulation:
         """A :class:`Simulation` at UVMS k's state (the batch's shared one: the next step moves it)."""
+        if self._waters is not None:
+            self._sim.current_model = self._waters[k].config
         self._sim.restore(self.state(k))
         self._sim.estop = bool(self.estop[k])
         return self._sim
+
+    def _water(self, k: int) -> Water:
+        return self._sim._water if self._waters is None else self._waters[k]
+
+    @property
+    def current(self) -> np.ndarray:
+        """Each UVMS's ocean current v_c in F_0 [m/s] at its vehicle now, (N, 3) (a new array).
+
+        Setting (3,) or (N, 3) numbers makes every UVMS's current constant, the same for all or
+        its own, as setting ``Simulation.current`` does (``config.current`` kind "constant"): a
+        UVMS whose current changes starts its water afresh, its loop state is kept.
+
+        Raises:
+            CommandError: not (3,) or (N, 3) finite numbers, located at ("current", k) for row k
+                (nothing is changed).
+            ConfigError: a current faster than ``MAX_CURRENT_SPEED``, located at ("current", k).
+        """
+        a = self._a
+        return np.array([
+            self._water(k).velocity(WaterState(int(a["water_period"][k]), a["water_values"][k]), float(a["xi"][k, 2]))
+            for k in range(self.n)
+        ])  # fmt: skip
+
+    @current.setter
+    def current(self, value: Any) -> None:
+        N = self.n
+        try:
+            v = np.broadcast_to(np.asarray(value, dtype=float), (N, 3))
+        except (TypeError, ValueError):
+            msg = f"expected (N = {N}, 3) or (3,) numbers [m/s] in F_0, got {value!r}"
+            raise CommandError(msg, loc=("current",)) from None
+        base = self._sim.config.current
+        waters: list[Water] = []
+        changed = np.zeros(N, dtype=bool)
+        for k, row in enumerate(v):
+            if not np.isfinite(row).all():
+                raise CommandError(f"expected finite numbers, got {row.tolist()}", loc=("current", k))
+            if self._waters is not None and np.array_equal(self._waters[k].config.velocity_inertial, row):
+                waters.append(self._waters[k])
+                continue
+            try:
+                cfg = base.replace(kind="constant", velocity_inertial=row)
+            except ConfigError as exc:
+                raise ConfigError(exc.msg, loc=("current", k)) from None
+            waters.append(Water(cfg, self.config.dt))
+            changed[k] = True
+        if self._waters is None:
+            # the shared Simulation's water becomes constant too (no depth profile in the plant's constants);
+            # the rows take their own from here on, the Simulation's is each rare row's in turn
+            self._sim.current_model = waters[0].config
+            self.config = self._sim.config
+        self._waters = waters
+        self._currents = np.array([w.config.velocity_inertial for w in waters])
+        # a changed current starts that UVMS's water afresh, as Simulation.reconfigure does
+        period = self._a["water_period"].copy()
+        period[changed] = 0
+        self._a["water_period"] = period
+        self._a["water_values"] = np.empty((N, 0))  # a constant current has no process values
 
     # -- the loop ------------------------------------------------------------------------------
     def step(self, ee_twist: Any = None, frame: str = "tool") -> None:
@@ -167,17 +230,24 @@ class SimulationBatch:
             rare[k] = not _at_rest(old["zeta"][k])
         active = ~rare
         new = {key: np.empty_like(v) for key, v in old.items()}
-        # the water of each UVMS: a function of its period index alone (one setting, one seed)
         uniform = np.empty((N, 2, 3))
-        water = sim._water
         flying = np.flatnonzero(active)
-        periods = old["water_period"][flying]
-        # one period in the common case (no UVMS reset on its own), found without sorting
-        for p in periods[:1].tolist() if (periods == periods[:1]).all() else np.unique(periods).tolist():
-            rows = flying[periods == p]
-            after, uniform[rows] = water.advance(WaterState(p, old["water_values"][rows[0]]))
-            new["water_period"][rows] = after.period
-            new["water_values"][rows] = after.values
+        if self._waters is not None:
+            # each UVMS's own constant current: Water.advance's field, v_c and no rate
+            uniform[flying] = 0.0
+            uniform[flying, 0] = self._currents[flying]
+            new["water_period"][flying] = old["water_period"][flying] + 1
+            new["water_values"][flying] = old["water_values"][flying]
+        else:
+            # the water of each UVMS: a function of its period index alone (one setting, one seed)
+            water = sim._water
+            periods = old["water_period"][flying]
+            # one period in the common case (no UVMS reset on its own), found without sorting
+            for p in periods[:1].tolist() if (periods == periods[:1]).all() else np.unique(periods).tolist():
+                rows = flying[periods == p]
+                after, uniform[rows] = water.advance(WaterState(p, old["water_values"][rows[0]]))
+                new["water_period"][rows] = after.period
+                new["water_values"][rows] = after.values
         cases = np.empty((N, 5), dtype=np.int64)
         checks = np.empty((N, closed_loop.N_CHECKS))
         task_scale, status, check = np.empty(N), np.zeros(N, dtype=np.int64), np.full(N, -1, dtype=np.int64)
@@ -225,6 +295,8 @@ class SimulationBatch:
                 v[~active] = old[key][~active]
         self._a = new
         for k in _where(rare & ~blown):
+            if self._waters is not None:
+                sim._water = self._waters[k]  # the only part of the setting a step reads that is UVMS k's own
             sim.restore(self.state(k))
             sim.estop = bool(self.estop[k])
             try:
