@@ -91,8 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "section",
         nargs="*",
-        help="sections: dynamics, workspace, closed_loop, actuation, scenario, mujoco, server (default: all but "
-        "server)",
+        help="sections: dynamics, workspace, closed_loop, batch, gym, actuation, scenario, mujoco, server (default: "
+        "all but server)",
     )
     bench.add_argument(
         "--server", action="store_true", help="also run the server benchmark (minutes: four load cases, two starts)"

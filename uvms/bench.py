@@ -107,6 +107,7 @@ def main(sections: list[str] | None = None, extra: dict[str, Callable[[], list[s
         "workspace": workspace_bench.bench_lines,
         "closed_loop": lambda: closed_loop_lines(model),
         "batch": lambda: batch_lines(model),
+        "gym": gym_lines,
         "actuation": actuation_lines,
         "scenario": scenario_lines,
         "mujoco": lambda: mujoco_lines(model),
@@ -189,6 +190,32 @@ def batch_lines(model: Model) -> list[str]:
                 f"goal >= {BATCH_GOAL:.0f}x)"
             )
     return lines
+
+
+def gym_lines() -> list[str]:
+    """uvms/ReachAndHold-v0 as 64 environments: its vector form (one SimulationBatch) against Gymnasium's SyncVectorEnv.
+
+    Both fly the same episodes (tests/gym); each step is ``frame_skip`` control periods of every
+    environment, a constant random action, autoresets included.
+    """
+    try:
+        import gymnasium as gym
+
+        import uvms.gym
+    except ImportError:
+        return ["gym: gymnasium is not installed (pip install 'uvms[gym]')"]
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (BATCH_SIZE, 6)).astype(np.float32)
+    per_env_step = {}
+    for mode in ("vector_entry_point", "sync"):
+        envs = gym.make_vec(uvms.gym.ENV_ID, num_envs=BATCH_SIZE, vectorization_mode=mode)
+        envs.reset(seed=0)
+        per_env_step[mode] = per_call_us(partial(envs.step, actions), min_time=2.0) / BATCH_SIZE
+        envs.close()
+    ours, sync = per_env_step["vector_entry_point"], per_env_step["sync"]
+    return [
+        f"uvms/ReachAndHold-v0 x {BATCH_SIZE}, one env-step (5 periods of 8 ms): ReachAndHoldVectorEnv {ours:.0f} us, "
+        f"SyncVectorEnv {sync:.0f} us ({sync / ours:.1f}x the throughput; {1e6 / ours:.0f} env-steps/s)"
+    ]
 
 
 def actuation_lines() -> list[str]:

@@ -310,9 +310,9 @@ class Simulation:
         """A deep copy of the loop state (restore it with :meth:`restore` to replay from here)."""
         return copy.deepcopy(self._state)
 
-    def restore(self, state: LoopState) -> None:
-        """Continue from a state taken with :meth:`state`."""
-        self._state = copy.deepcopy(state)
+    def restore(self, state: LoopState, copy_state: bool = True) -> None:
+        """Continue from a state taken with :meth:`state` (``copy_state`` False: taken over, not copied)."""
+        self._state = copy.deepcopy(state) if copy_state else state
         self._telemetry = self._at_rest_telemetry()
 
     @property

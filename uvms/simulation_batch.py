@@ -31,6 +31,7 @@ from uvms.geometry.quaternion import rotation_matrix
 from uvms.integrator import diverged
 from uvms.model import Model
 from uvms.simulation import EEPoses, LoopState, Simulation, _at_rest
+from uvms.telemetry import Telemetry
 
 
 class SimulationBatch:
@@ -132,10 +133,27 @@ class SimulationBatch:
     def simulation(self, k: int) -> Simulation:
         """A :class:`Simulation` at UVMS k's state (the batch's shared one: the next step moves it)."""
         if self._waters is not None:
-            self._sim.current_model = self._waters[k].config
-        self._sim.restore(self.state(k))
-        self._sim.estop = bool(self.estop[k])
-        return self._sim
+            self._sim.current_model = self._waters[k].config  # its setting says so too
+        return self._load(k)
+
+    def telemetry(self, k: int) -> Telemetry:
+        """UVMS k's record of its state, as ``Simulation.telemetry`` after a ``restore``.
+
+        Every field a loop state defines (poses, W_s membership, modes, margins, the governor's
+        and the hold's reasons, v_c, ...) is the one its own ``Simulation`` would publish after the
+        same periods; the period's own outputs (the command and its clip, the task scale, tau's
+        saturation, the hard stops, W) are at rest.
+        """
+        return self._load(k).telemetry
+
+    def _load(self, k: int) -> Simulation:
+        """The shared Simulation at UVMS k's state, e-stop and water (the rest of its setting is every UVMS's)."""
+        sim = self._sim
+        if self._waters is not None:
+            sim._water = self._waters[k]  # the only part of the setting a step reads that is UVMS k's own
+        sim.estop = bool(self.estop[k])
+        sim.restore(self.state(k), copy_state=False)  # state(k) is a copy of its own
+        return sim
 
     def _water(self, k: int) -> Water:
         return self._sim._water if self._waters is None else self._waters[k]
@@ -295,12 +313,8 @@ class SimulationBatch:
                 v[~active] = old[key][~active]
         self._a = new
         for k in _where(rare & ~blown):
-            if self._waters is not None:
-                sim._water = self._waters[k]  # the only part of the setting a step reads that is UVMS k's own
-            sim.restore(self.state(k))
-            sim.estop = bool(self.estop[k])
             try:
-                sim.step(raw[k], frame)
+                self._load(k).step(raw[k], frame)
             except SimulationDiverged as exc:
                 self._diverged[k] = str(exc)
                 continue

@@ -71,6 +71,36 @@ def test_a_proportional_pilot_reaches_and_holds_the_target(env):
     assert info["position_error"] < 0.05 and reward > 0.0
 
 
+def test_the_vector_env_flies_the_episodes_of_a_sync_vector_env_to_the_bit():
+    # short episodes that end both ways (reached and held, or out of time) and start anew
+    kwargs = dict(max_episode_steps=12, tolerance=(0.3, 0.6), hold_time=0.08, target_range=0.2)
+    ours = gym.make_vec(uvms.gym.ENV_ID, num_envs=4, **kwargs)
+    sync = gym.make_vec(uvms.gym.ENV_ID, num_envs=4, vectorization_mode="sync", **kwargs)
+    assert isinstance(ours.unwrapped, uvms.gym.ReachAndHoldVectorEnv)
+    assert ours.single_observation_space == sync.single_observation_space
+    assert ours.action_space == sync.action_space
+
+    def same(a, b, where):
+        for x, y in zip(a[:-1], b[:-1], strict=True):
+            assert np.array_equal(x, y), f"{where}: {x} != {y}"
+        for key in ("t", "position_error", "orientation_error", "held_for", "success", "hold_reason", "_t"):
+            assert np.array_equal(a[-1][key], b[-1][key]), f"{where}: info {key}"
+
+    same(ours.reset(seed=7), sync.reset(seed=7), "reset")
+    rng = np.random.default_rng(1)
+    ended = {"terminated": 0, "truncated": 0}
+    for i in range(40):
+        actions = rng.uniform(-1, 1, (4, 6)).astype(np.float32)
+        a, b = ours.step(actions), sync.step(actions)
+        same(a, b, f"step {i}")
+        ended["terminated"] += int(a[2].sum())
+        ended["truncated"] += int(a[3].sum())
+    assert ended["terminated"] and ended["truncated"], ended  # both kinds of end and their autoresets were flown
+    same(ours.reset(seed=[3, None, 5, None]), sync.reset(seed=[3, None, 5, None]), "reset with some seeds")
+    ours.close()
+    sync.close()
+
+
 def test_import_uvms_and_the_server_pull_no_optional_or_heavy_package():
     code = (
         "import sys, uvms, uvms.scenario.sweep, server.app, server.cli\n"

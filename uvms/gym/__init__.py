@@ -7,6 +7,7 @@
 
     env = gym.make("uvms/ReachAndHold-v0")
     obs, info = env.reset(seed=1)
+    envs = gym.make_vec("uvms/ReachAndHold-v0", num_envs=64)  # one SimulationBatch for all 64
 """
 
 from __future__ import annotations
@@ -16,10 +17,13 @@ try:
 except ImportError as exc:  # the library works without it; this module does not
     raise ImportError("uvms.gym needs gymnasium: pip install 'uvms[gym]'") from exc
 
-from uvms.gym.reach import ReachAndHoldEnv
+from uvms.gym.reach import ReachAndHoldEnv, ReachAndHoldVectorEnv
 
 ENV_ID = "uvms/ReachAndHold-v0"
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="uvms.gym.reach:ReachAndHoldEnv", max_episode_steps=750)
+    gymnasium.register(
+        id=ENV_ID, entry_point="uvms.gym.reach:ReachAndHoldEnv",
+        vector_entry_point="uvms.gym.reach:ReachAndHoldVectorEnv", max_episode_steps=750,
+    )  # fmt: skip
 
-__all__ = ["ENV_ID", "ReachAndHoldEnv"]
+__all__ = ["ENV_ID", "ReachAndHoldEnv", "ReachAndHoldVectorEnv"]

@@ -41,6 +41,11 @@ the plant diverges (``-divergence_penalty``); truncated by the time limit (``max
 ``target_range`` [m] per axis and a yaw offset within ``target_yaw_deg``) and the current (a
 horizontal one, speed up to ``max_current`` [m/s], any direction) from the seeded generator, so
 the same seed gives the same episode.
+
+:class:`ReachAndHoldVectorEnv` is N of these in one :class:`~uvms.SimulationBatch`
+(``gym.make_vec("uvms/ReachAndHold-v0", num_envs=N)``): the same episodes, to the bit, as
+Gymnasium's ``SyncVectorEnv`` of N environments with the same seeds (next-step autoreset), at
+the batch's throughput.
 """
 
 from __future__ import annotations
@@ -50,11 +55,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils.seeding import np_random
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 from scipy.spatial.transform import Rotation
 
 from uvms.errors import SimulationDiverged
 from uvms.model import Model
-from uvms.simulation import Simulation, Telemetry
+from uvms.simulation import Simulation
+from uvms.simulation_batch import SimulationBatch
+from uvms.telemetry import Telemetry
 
 
 def observation_bounds(n_joints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,6 +78,96 @@ def observation_bounds(n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     low[17 : 17 + n_joints] = -np.pi  # a joint margin is negative only past a limit
     low[[17 + n_joints, 19 + n_joints, 20 + n_joints]] = 0.0
     return low, high
+
+
+class _Task:
+    """The task's settings and arithmetic, shared by the environment and its vector form (one definition)."""
+
+    def __init__(
+        self,
+        sim: Simulation,
+        frame_skip: int,
+        target_range: float,
+        target_yaw_deg: float,
+        max_current: float,
+        tolerance: tuple[float, float],
+        hold_time: float,
+        hold_bonus: float,
+        divergence_penalty: float,
+    ) -> None:
+        self.frame_skip = frame_skip
+        self.target_range = target_range
+        self.target_yaw = np.radians(target_yaw_deg)
+        self.max_current = max_current
+        self.tolerance = tolerance
+        self.hold_time = hold_time
+        self.hold_bonus = hold_bonus
+        self.divergence_penalty = divergence_penalty
+        self.dt = sim.config.dt
+        kc = sim.config.kinematic
+        self.scale = np.array([kc.max_ee_speed] * 3 + [kc.max_ee_rate] * 3)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
+        self.obs_low, self.obs_high = observation_bounds(sim.model.n_joints)
+        self.observation_space = spaces.Box(self.obs_low, self.obs_high, dtype=np.float32)
+
+    def twist(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the action clipped to [-1, 1], the twist it commands in the vehicle frame)."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        return a, a * self.scale
+
+    def draw(self, rng: np.random.Generator, g_0e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """An episode's draws, in this order: the current's heading and speed, the target's offset and yaw.
+
+        Returns (the current v_c in F_0 (3,) [m/s], the target pose (4, 4) about the end effector g_0e).
+        """
+        heading = rng.uniform(-np.pi, np.pi)
+        speed = rng.uniform(0.0, self.max_current)
+        current = np.array([speed * np.cos(heading), speed * np.sin(heading), 0.0])
+        target = g_0e.copy()
+        target[0:3, 3] += rng.uniform(-self.target_range, self.target_range, 3)
+        yaw = Rotation.from_rotvec([0.0, 0.0, rng.uniform(-self.target_yaw, self.target_yaw)])
+        target[0:3, 0:3] = yaw.as_matrix() @ g_0e[0:3, 0:3]
+        return current, target
+
+    @staticmethod
+    def errors(targets: np.ndarray, g_0e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and orientation (rotation vector [rad]) of each target relative to its end effector, in F_0.
+
+        Targets and end-effector poses (N, 4, 4) give (N, 3) each; row k's arithmetic is the same
+        whatever N, so one environment and its vector form agree to the bit.
+        """
+        p_err = targets[:, 0:3, 3] - g_0e[:, 0:3, 3]
+        # R_target R_e^T, each element's three products summed in order
+        R = (targets[:, 0:3, None, 0:3] * g_0e[:, None, 0:3, 0:3]).sum(axis=-1)
+        return p_err, Rotation.from_matrix(R).as_rotvec()
+
+    def observe(self, p_err: np.ndarray, ang_err: np.ndarray, tel: Telemetry) -> np.ndarray:
+        obs = np.concatenate([
+            p_err, ang_err, tel.zeta[0:6], tel.xi[3:7], [-tel.xi[2]], tel.joint_limit_margin,
+            [float(tel.inside_ws), tel.psi_be, float(bool(tel.command_limit)), float(bool(tel.hold_reason))],
+            tel.current,
+        ])  # fmt: skip
+        return np.clip(obs, self.obs_low, self.obs_high).astype(np.float32)
+
+    def outcome(self, p_err: np.ndarray, ang_err: np.ndarray, a: np.ndarray, held: float) -> tuple[float, bool, float]:
+        """After a step flown with action a: (reward, success, how long the target has been held [s])."""
+        reached = bool(np.linalg.norm(p_err) < self.tolerance[0] and np.linalg.norm(ang_err) < self.tolerance[1])
+        held = held + self.frame_skip * self.dt if reached else 0.0
+        reward = -(np.linalg.norm(p_err) + 0.1 * np.linalg.norm(ang_err)) - 0.01 * float(a @ a)
+        reward += self.hold_bonus if reached else 0.0
+        return float(reward), held >= self.hold_time - 1e-9, held
+
+    @staticmethod
+    def info(p_err: np.ndarray, ang_err: np.ndarray, tel: Telemetry, held: float, success: bool) -> dict[str, Any]:
+        return {
+            "t": tel.t,
+            "position_error": float(np.linalg.norm(p_err)),
+            "orientation_error": float(np.linalg.norm(ang_err)),
+            "held_for": held,
+            "success": success,
+            "hold_reason": tel.hold_reason,
+            "command_limit": tel.command_limit,
+        }
 
 
 class ReachAndHoldEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -100,88 +200,174 @@ class ReachAndHoldEnv(gym.Env[np.ndarray, np.ndarray]):
         divergence_penalty: float = 100.0,
     ) -> None:
         self.sim = Simulation(model)
-        self.frame_skip = frame_skip
-        self.target_range = target_range
-        self.target_yaw = np.radians(target_yaw_deg)
-        self.max_current = max_current
-        self.tolerance = tolerance
-        self.hold_time = hold_time
-        self.hold_bonus = hold_bonus
-        self.divergence_penalty = divergence_penalty
-        kc = self.sim.config.kinematic
-        self._scale = np.array([kc.max_ee_speed] * 3 + [kc.max_ee_rate] * 3)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32)
-        self._obs_low, self._obs_high = observation_bounds(self.sim.model.n_joints)
-        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self.task = _Task(
+            self.sim, frame_skip, target_range, target_yaw_deg, max_current, tolerance, hold_time, hold_bonus,
+            divergence_penalty,
+        )  # fmt: skip
+        self.action_space = self.task.action_space
+        self.observation_space = self.task.observation_space
         self.target = np.eye(4)
         self._held = 0.0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Back to rest at the initial configuration, with a new target and current drawn from the seed."""
         super().reset(seed=seed)
-        rng = self.np_random
         self.sim.estop = False
         tel = self.sim.reset()
-        heading = rng.uniform(-np.pi, np.pi)
-        speed = rng.uniform(0.0, self.max_current)
-        self.sim.current = [speed * np.cos(heading), speed * np.sin(heading), 0.0]
-        g = tel.ee_pose
-        self.target = g.copy()
-        self.target[0:3, 3] += rng.uniform(-self.target_range, self.target_range, 3)
-        yaw = Rotation.from_rotvec([0.0, 0.0, rng.uniform(-self.target_yaw, self.target_yaw)])
-        self.target[0:3, 0:3] = yaw.as_matrix() @ g[0:3, 0:3]
+        self.sim.current, self.target = self.task.draw(self.np_random, tel.ee_pose)
         self._held = 0.0
         tel = self.sim.telemetry
-        return self._observe(tel), self._info(tel, False)
+        p_err, ang_err = self._errors(tel)
+        return self.task.observe(p_err, ang_err, tel), self.task.info(p_err, ang_err, tel, self._held, False)
+
+    def _errors(self, tel: Telemetry) -> tuple[np.ndarray, np.ndarray]:
+        p_err, ang_err = self.task.errors(self.target[None], tel.ee_pose[None])
+        return p_err[0], ang_err[0]
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Hold the twist ``action`` x limits for ``frame_skip`` periods; reward, reached, diverged."""
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        twist = a * self._scale
+        task = self.task
+        a, twist = task.twist(action)
         try:
-            for _ in range(self.frame_skip):
+            for _ in range(task.frame_skip):
                 tel = self.sim.step(twist, "vehicle")
         except SimulationDiverged:
             tel = self.sim.telemetry
-            return (
-                self._observe(tel),
-                -self.divergence_penalty,
-                True,
-                False,
-                {**self._info(tel, False), "diverged": True},
-            )
+            p_err, ang_err = self._errors(tel)
+            info = {**task.info(p_err, ang_err, tel, self._held, False), "diverged": True}
+            return task.observe(p_err, ang_err, tel), -task.divergence_penalty, True, False, info
         p_err, ang_err = self._errors(tel)
-        reached = bool(np.linalg.norm(p_err) < self.tolerance[0] and np.linalg.norm(ang_err) < self.tolerance[1])
-        self._held = self._held + self.frame_skip * self.sim.config.dt if reached else 0.0
-        reward = -(np.linalg.norm(p_err) + 0.1 * np.linalg.norm(ang_err)) - 0.01 * float(a @ a)
-        reward += self.hold_bonus if reached else 0.0
-        success = self._held >= self.hold_time - 1e-9
-        return self._observe(tel), float(reward), success, False, self._info(tel, success)
+        reward, success, self._held = task.outcome(p_err, ang_err, a, self._held)
+        return (
+            task.observe(p_err, ang_err, tel),
+            reward,
+            success,
+            False,
+            task.info(p_err, ang_err, tel, self._held, success),
+        )
 
-    def _errors(self, tel: Telemetry) -> tuple[np.ndarray, np.ndarray]:
-        """Position [m] and orientation (rotation vector [rad]) of the target relative to the end effector, in F_0."""
-        g = tel.ee_pose
-        p_err = self.target[0:3, 3] - g[0:3, 3]
-        ang_err = Rotation.from_matrix(self.target[0:3, 0:3] @ g[0:3, 0:3].T).as_rotvec()
-        return p_err, ang_err
 
-    def _observe(self, tel: Telemetry) -> np.ndarray:
-        p_err, ang_err = self._errors(tel)
-        obs = np.concatenate([
-            p_err, ang_err, tel.zeta[0:6], tel.xi[3:7], [-tel.xi[2]], tel.joint_limit_margin,
-            [float(tel.inside_ws), tel.psi_be, float(bool(tel.command_limit)), float(bool(tel.hold_reason))],
-            self.sim.current,
-        ])  # fmt: skip
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+class ReachAndHoldVectorEnv(VectorEnv):
+    """N :class:`ReachAndHoldEnv` episodes flown in one :class:`~uvms.SimulationBatch`.
 
-    def _info(self, tel: Telemetry, success: bool) -> dict[str, Any]:
-        p_err, ang_err = self._errors(tel)
-        return {
-            "t": tel.t,
-            "position_error": float(np.linalg.norm(p_err)),
-            "orientation_error": float(np.linalg.norm(ang_err)),
-            "held_for": self._held,
-            "success": success,
-            "hold_reason": tel.hold_reason,
-            "command_limit": tel.command_limit,
-        }
+    The same episodes, to the bit, as ``SyncVectorEnv`` of N ``gym.make("uvms/ReachAndHold-v0")``
+    with the same seeds (sub-environment i seeded with seed + i) and Gymnasium's next-step
+    autoreset: an episode that ended returns, at the next step, its reset's observation with
+    reward 0 and its action unused. ``max_episode_steps`` truncates as ``TimeLimit`` does.
+
+    Args:
+        num_envs: N.
+        max_episode_steps: steps before truncation (None: never).
+        model, frame_skip, ...: as :class:`ReachAndHoldEnv`, for every sub-environment.
+        threads: as ``SimulationBatch``.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012 (gymnasium's)
+
+    def __init__(
+        self,
+        num_envs: int,
+        max_episode_steps: int | None = None,
+        model: Model | None = None,
+        frame_skip: int = 5,
+        target_range: float = 0.4,
+        target_yaw_deg: float = 20.0,
+        max_current: float = 0.4,
+        tolerance: tuple[float, float] = (0.05, 0.087),
+        hold_time: float = 2.0,
+        hold_bonus: float = 1.0,
+        divergence_penalty: float = 100.0,
+        threads: int | None = None,
+    ) -> None:
+        self.num_envs = num_envs
+        self.max_episode_steps = max_episode_steps
+        self.batch = SimulationBatch(num_envs, model, threads=threads)
+        self.task = _Task(
+            self.batch.simulation(0), frame_skip, target_range, target_yaw_deg, max_current, tolerance, hold_time,
+            hold_bonus, divergence_penalty,
+        )  # fmt: skip
+        self.single_action_space = self.task.action_space
+        self.single_observation_space = self.task.observation_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.targets = np.tile(np.eye(4), (num_envs, 1, 1))
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs  # as each sub-environment's np_random
+        self._held = np.zeros(num_envs)
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Every episode anew (seeds as ``SyncVectorEnv``: an int i gives sub-environment k the seed i + k)."""
+        N = self.num_envs
+        seeds = [seed + k for k in range(N)] if isinstance(seed, int) else seed or [None] * N
+        if len(seeds) != N:
+            raise ValueError(f"expected {N} seeds, got {len(seeds)}")
+        # a seed starts the generator anew; None keeps the one in use (a fresh one at first), as gym.Env.reset
+        self._rngs = [
+            np_random(s)[0] if s is not None or r is None else r for s, r in zip(seeds, self._rngs, strict=True)
+        ]
+        obs = np.empty((N, self.task.obs_low.shape[0]), dtype=np.float32)
+        infos: dict[str, Any] = {}
+        self._begin(np.ones(N, dtype=bool))
+        p_err, ang_err = self.task.errors(self.targets, self.batch.ee_pose)
+        for k in range(N):
+            obs[k], info = self._reset_obs(k, p_err[k], ang_err[k])
+            infos = self._add_info(infos, info, k)
+        self._autoreset[:] = False
+        return obs, infos
+
+    def _begin(self, rows: np.ndarray) -> None:
+        """New episodes for the rows set: rest at the initial configuration, their draws, their current."""
+        currents = self.batch.current
+        for k in np.flatnonzero(rows).tolist():
+            self.batch.estop[k] = False
+            self.batch.reset(k)
+            rng = self._rngs[k]
+            assert rng is not None  # reset made them
+            currents[k], self.targets[k] = self.task.draw(rng, self.batch.ee_pose[k])
+        self.batch.current = currents
+        self._held[rows] = 0.0
+        self._steps[rows] = 0
+
+    def _reset_obs(self, k: int, p_err: np.ndarray, ang_err: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        tel = self.batch.telemetry(k)
+        return self.task.observe(p_err, ang_err, tel), self.task.info(p_err, ang_err, tel, 0.0, False)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Every episode one step (``frame_skip`` periods of its twist); the ended ones start anew."""
+        N, task, batch = self.num_envs, self.task, self.batch
+        a, twists = task.twist(np.reshape(actions, (N, 6)))
+        was_diverged = np.array([bool(d) for d in batch.diverged])
+        for _ in range(task.frame_skip):
+            batch.step(twists, "vehicle")
+        # the episodes that had ended start anew (their step's periods were flown and are dropped)
+        restart = self._autoreset
+        if restart.any():
+            self._begin(restart)
+        obs = np.empty((N, self.task.obs_low.shape[0]), dtype=np.float32)
+        rewards, terminated = np.zeros(N), np.zeros(N, dtype=bool)
+        infos: dict[str, Any] = {}
+        diverged = [bool(d) for d in batch.diverged]
+        self._steps[~restart] += 1
+        p_err, ang_err = task.errors(self.targets, batch.ee_pose)
+        for k in range(N):
+            if restart[k]:
+                obs[k], info = self._reset_obs(k, p_err[k], ang_err[k])
+            else:
+                tel = batch.telemetry(k)
+                obs[k] = task.observe(p_err[k], ang_err[k], tel)
+                if diverged[k] and not was_diverged[k]:
+                    rewards[k], terminated[k] = -task.divergence_penalty, True
+                    info = {**task.info(p_err[k], ang_err[k], tel, self._held[k], False), "diverged": True}
+                else:
+                    rewards[k], success, self._held[k] = task.outcome(p_err[k], ang_err[k], a[k], self._held[k])
+                    terminated[k] = success
+                    info = task.info(p_err[k], ang_err[k], tel, self._held[k], success)
+            infos = self._add_info(infos, info, k)
+        truncated = np.zeros(N, dtype=bool)
+        if self.max_episode_steps is not None:
+            truncated = ~restart & (self._steps >= self.max_episode_steps)
+        self._autoreset = terminated | truncated
+        return obs, rewards, terminated, truncated, infos
