@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import uvms
 from uvms.control.config import ControlConfig
@@ -202,3 +204,29 @@ def test_a_batch_refuses_a_bad_current_and_changes_nothing():
     assert np.array_equal(batch.current, before)
     batch.current = [0.2, 0.0, 0.0]  # (3,): the same for all
     assert np.array_equal(batch.current, [[0.2, 0.0, 0.0]] * 3)
+
+
+@settings(max_examples=8, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    frame=st.sampled_from(["tool", "vehicle", "world"]),
+    scale=st.sampled_from([0.2, 1.0, 3.0]),  # within the limits, at them, far past them
+    own_currents=st.booleans(),
+)
+def test_any_sticks_e_stops_and_currents_fly_as_simulations(seed, frame, scale, own_currents):
+    """A pilot's whole envelope, random: sticks held and released, e-stops on and off, each UVMS's current."""
+    rng = np.random.default_rng(seed)
+    kc = ControlConfig.of_model(uvms.load_model()).kinematic
+    limits = np.array([kc.max_ee_speed] * 3 + [kc.max_ee_rate] * 3)
+    held = rng.uniform(-scale, scale, (4, N, 6)).repeat(15, axis=0) * limits
+    twists = np.where(rng.random((60, N, 1)) < 0.2, 0.0, held)
+    batch = SimulationBatch(N)
+    sims = [Simulation() for _ in range(N)]
+    if own_currents:
+        currents = rng.uniform(-0.5, 0.5, (N, 3))
+        batch.current = currents
+        for sim, c in zip(sims, currents, strict=True):
+            sim.current = c
+    on = rng.integers(0, 50, N)
+    estop = {k: (int(on[k]), int(on[k] + rng.integers(1, 20))) for k in range(N) if rng.random() < 0.5}
+    _fly(batch, sims, twists, frame, estop=estop)
