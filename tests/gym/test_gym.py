@@ -97,6 +97,15 @@ def test_the_vector_env_flies_the_episodes_of_a_sync_vector_env_to_the_bit():
         ended["truncated"] += int(a[3].sum())
     assert ended["terminated"] and ended["truncated"], ended  # both kinds of end and their autoresets were flown
     same(ours.reset(seed=[3, None, 5, None]), sync.reset(seed=[3, None, 5, None]), "reset with some seeds")
+    for i in range(5):
+        actions = rng.uniform(-1, 1, (4, 6)).astype(np.float32)
+        same(ours.step(actions), sync.step(actions), f"step {i} after the reset")
+    mask = np.array([False, True, False, True])
+    a, b = ours.reset(seed=11, options={"reset_mask": mask}), sync.reset(seed=11, options={"reset_mask": mask})
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1]["_t"], mask) and np.array_equal(a[1]["t"], b[1]["t"])
+    for i in range(5):
+        actions = rng.uniform(-1, 1, (4, 6)).astype(np.float32)
+        same(ours.step(actions), sync.step(actions), f"step {i} after a masked reset")
     ours.close()
     sync.close()
 

@@ -295,28 +295,41 @@ class ReachAndHoldVectorEnv(VectorEnv):
         self._held = np.zeros(num_envs)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._obs = np.zeros((num_envs, self.task.obs_low.shape[0]), dtype=np.float32)  # the last returned
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Every episode anew (seeds as ``SyncVectorEnv``: an int i gives sub-environment k the seed i + k)."""
+        """Every episode anew, or those of ``options["reset_mask"]`` (N,) bool, as ``SyncVectorEnv``.
+
+        Seeds as there: an int i gives sub-environment k the seed i + k, a list one each; a
+        sub-environment not reset keeps its episode and returns its last observation.
+        """
         N = self.num_envs
         seeds = [seed + k for k in range(N)] if isinstance(seed, int) else seed or [None] * N
         if len(seeds) != N:
             raise ValueError(f"expected {N} seeds, got {len(seeds)}")
+        rows = np.ones(N, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            rows = options["reset_mask"]
+            if not (isinstance(rows, np.ndarray) and rows.dtype == np.bool_ and rows.shape == (N,) and rows.any()):
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape ({N},) with a True, got {rows!r}"
+                )
         # a seed starts the generator anew; None keeps the one in use (a fresh one at first), as gym.Env.reset
-        self._rngs = [
-            np_random(s)[0] if s is not None or r is None else r for s, r in zip(seeds, self._rngs, strict=True)
-        ]
-        obs = np.empty((N, self.task.obs_low.shape[0]), dtype=np.float32)
+        for k in np.flatnonzero(rows).tolist():
+            if seeds[k] is not None or self._rngs[k] is None:
+                self._rngs[k] = np_random(seeds[k])[0]
+        obs = self._obs.copy()
         infos: dict[str, Any] = {}
-        self._begin(np.ones(N, dtype=bool))
+        self._begin(rows)
         p_err, ang_err = self.task.errors(self.targets, self.batch.ee_pose)
-        for k in range(N):
+        for k in np.flatnonzero(rows).tolist():
             obs[k], info = self._reset_obs(k, p_err[k], ang_err[k])
             infos = self._add_info(infos, info, k)
-        self._autoreset[:] = False
-        return obs, infos
+        self._autoreset[rows] = False
+        self._obs = obs
+        return obs.copy(), infos
 
     def _begin(self, rows: np.ndarray) -> None:
         """New episodes for the rows set: rest at the initial configuration, their draws, their current."""
@@ -370,4 +383,5 @@ class ReachAndHoldVectorEnv(VectorEnv):
         if self.max_episode_steps is not None:
             truncated = ~restart & (self._steps >= self.max_episode_steps)
         self._autoreset = terminated | truncated
-        return obs, rewards, terminated, truncated, infos
+        self._obs = obs
+        return obs.copy(), rewards, terminated, truncated, infos
