@@ -17,7 +17,7 @@ try:
 except ImportError as exc:  # the library works without it; this module does not
     raise ImportError("uvms.gym needs gymnasium: pip install 'uvms[gym]'") from exc
 
-from uvms.gym.reach import ReachAndHoldEnv, ReachAndHoldVectorEnv
+from uvms.gym.reach import ReachAndHoldEnv, ReachAndHoldVectorEnv, ReachTask
 
 ENV_ID = "uvms/ReachAndHold-v0"
 if ENV_ID not in gymnasium.registry:
@@ -26,4 +26,4 @@ if ENV_ID not in gymnasium.registry:
         vector_entry_point="uvms.gym.reach:ReachAndHoldVectorEnv", max_episode_steps=750,
     )  # fmt: skip
 
-__all__ = ["ENV_ID", "ReachAndHoldEnv", "ReachAndHoldVectorEnv"]
+__all__ = ["ENV_ID", "ReachAndHoldEnv", "ReachAndHoldVectorEnv", "ReachTask"]

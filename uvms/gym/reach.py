@@ -50,6 +50,7 @@ the batch's throughput.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -80,29 +81,38 @@ def observation_bounds(n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-class _Task:
-    """The task's settings and arithmetic, shared by the environment and its vector form (one definition)."""
+@dataclass(frozen=True)
+class ReachTask:
+    """The task's settings: the keyword arguments of both environments.
 
-    def __init__(
-        self,
-        sim: Simulation,
-        frame_skip: int,
-        target_range: float,
-        target_yaw_deg: float,
-        max_current: float,
-        tolerance: tuple[float, float],
-        hold_time: float,
-        hold_bonus: float,
-        divergence_penalty: float,
-    ) -> None:
-        self.frame_skip = frame_skip
-        self.target_range = target_range
-        self.target_yaw = np.radians(target_yaw_deg)
-        self.max_current = max_current
-        self.tolerance = tolerance
-        self.hold_time = hold_time
-        self.hold_bonus = hold_bonus
-        self.divergence_penalty = divergence_penalty
+    Attributes:
+        frame_skip: control periods per action.
+        target_range: half-width of the target's position offset per axis [m].
+        target_yaw_deg: largest yaw offset of the target's attitude [deg].
+        max_current: largest current speed drawn at reset [m/s].
+        tolerance: (position [m], angle [rad]) within which the target counts as reached.
+        hold_time: how long it must stay reached [s].
+        hold_bonus: reward per step while reached.
+        divergence_penalty: reward lost when the plant diverges.
+    """
+
+    frame_skip: int = 5
+    target_range: float = 0.4
+    target_yaw_deg: float = 20.0
+    max_current: float = 0.4
+    tolerance: tuple[float, float] = (0.05, 0.087)
+    hold_time: float = 2.0
+    hold_bonus: float = 1.0
+    divergence_penalty: float = 100.0
+
+
+class _Task:
+    """The task's arithmetic for a loop's settings, shared by the environment and its vector form (one definition)."""
+
+    def __init__(self, sim: Simulation, settings: ReachTask) -> None:
+        self.settings = s = settings
+        self.frame_skip, self.tolerance, self.divergence_penalty = s.frame_skip, s.tolerance, s.divergence_penalty
+        self.target_yaw = np.radians(s.target_yaw_deg)
         self.dt = sim.config.dt
         kc = sim.config.kinematic
         self.scale = np.array([kc.max_ee_speed] * 3 + [kc.max_ee_rate] * 3)
@@ -121,10 +131,11 @@ class _Task:
         Returns (the current v_c in F_0 (3,) [m/s], the target pose (4, 4) about the end effector g_0e).
         """
         heading = rng.uniform(-np.pi, np.pi)
-        speed = rng.uniform(0.0, self.max_current)
+        speed = rng.uniform(0.0, self.settings.max_current)
         current = np.array([speed * np.cos(heading), speed * np.sin(heading), 0.0])
         target = g_0e.copy()
-        target[0:3, 3] += rng.uniform(-self.target_range, self.target_range, 3)
+        r = self.settings.target_range
+        target[0:3, 3] += rng.uniform(-r, r, 3)
         yaw = Rotation.from_rotvec([0.0, 0.0, rng.uniform(-self.target_yaw, self.target_yaw)])
         target[0:3, 0:3] = yaw.as_matrix() @ g_0e[0:3, 0:3]
         return current, target
@@ -154,8 +165,8 @@ class _Task:
         reached = bool(np.linalg.norm(p_err) < self.tolerance[0] and np.linalg.norm(ang_err) < self.tolerance[1])
         held = held + self.frame_skip * self.dt if reached else 0.0
         reward = -(np.linalg.norm(p_err) + 0.1 * np.linalg.norm(ang_err)) - 0.01 * float(a @ a)
-        reward += self.hold_bonus if reached else 0.0
-        return float(reward), held >= self.hold_time - 1e-9, held
+        reward += self.settings.hold_bonus if reached else 0.0
+        return float(reward), held >= self.settings.hold_time - 1e-9, held
 
     @staticmethod
     def info(p_err: np.ndarray, ang_err: np.ndarray, tel: Telemetry, held: float, success: bool) -> dict[str, Any]:
@@ -175,35 +186,14 @@ class ReachAndHoldEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         model: the UVMS (default: the reference one).
-        frame_skip: control periods per action.
-        target_range: half-width of the target's position offset per axis [m].
-        target_yaw_deg: largest yaw offset of the target's attitude [deg].
-        max_current: largest current speed drawn at reset [m/s].
-        tolerance: (position [m], angle [rad]) within which the target counts as reached.
-        hold_time: how long it must stay reached [s].
-        hold_bonus: reward per step while reached.
-        divergence_penalty: reward lost when the plant diverges.
+        task: the task's settings, :class:`ReachTask`'s fields (``frame_skip``, ``tolerance``, ...).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's class attribute)
 
-    def __init__(
-        self,
-        model: Model | None = None,
-        frame_skip: int = 5,
-        target_range: float = 0.4,
-        target_yaw_deg: float = 20.0,
-        max_current: float = 0.4,
-        tolerance: tuple[float, float] = (0.05, 0.087),
-        hold_time: float = 2.0,
-        hold_bonus: float = 1.0,
-        divergence_penalty: float = 100.0,
-    ) -> None:
+    def __init__(self, model: Model | None = None, **task: Any) -> None:
         self.sim = Simulation(model)
-        self.task = _Task(
-            self.sim, frame_skip, target_range, target_yaw_deg, max_current, tolerance, hold_time, hold_bonus,
-            divergence_penalty,
-        )  # fmt: skip
+        self.task = _Task(self.sim, ReachTask(**task))
         self.action_space = self.task.action_space
         self.observation_space = self.task.observation_space
         self.target = np.eye(4)
@@ -258,8 +248,9 @@ class ReachAndHoldVectorEnv(VectorEnv):
     Args:
         num_envs: N.
         max_episode_steps: steps before truncation (None: never).
-        model, frame_skip, ...: as :class:`ReachAndHoldEnv`, for every sub-environment.
+        model: as :class:`ReachAndHoldEnv`, for every sub-environment.
         threads: as ``SimulationBatch``.
+        task: as :class:`ReachAndHoldEnv`, for every sub-environment.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012 (gymnasium's)
@@ -269,23 +260,13 @@ class ReachAndHoldVectorEnv(VectorEnv):
         num_envs: int,
         max_episode_steps: int | None = None,
         model: Model | None = None,
-        frame_skip: int = 5,
-        target_range: float = 0.4,
-        target_yaw_deg: float = 20.0,
-        max_current: float = 0.4,
-        tolerance: tuple[float, float] = (0.05, 0.087),
-        hold_time: float = 2.0,
-        hold_bonus: float = 1.0,
-        divergence_penalty: float = 100.0,
         threads: int | None = None,
+        **task: Any,
     ) -> None:
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.batch = SimulationBatch(num_envs, model, threads=threads)
-        self.task = _Task(
-            self.batch.simulation(0), frame_skip, target_range, target_yaw_deg, max_current, tolerance, hold_time,
-            hold_bonus, divergence_penalty,
-        )  # fmt: skip
+        self.task = _Task(self.batch.simulation(0), ReachTask(**task))
         self.single_action_space = self.task.action_space
         self.single_observation_space = self.task.observation_space
         self.action_space = batch_space(self.single_action_space, num_envs)
