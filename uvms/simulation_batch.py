@@ -11,7 +11,9 @@ The state is arrays with a leading axis N (``xi`` (N, 7 + n), ``zeta``, ``ee_pos
 ...: read-only, a new array every step). A UVMS whose plant blows up is left at its last state
 and not stepped again until :meth:`SimulationBatch.reset`; ``diverged`` says why. Telemetry
 records are not built per step (that is most of a ``Simulation.step``'s Python); take one UVMS's
-with :meth:`SimulationBatch.simulation`.
+with :meth:`SimulationBatch.telemetry`, or its ``Simulation`` with :meth:`SimulationBatch.simulation`.
+The setting is every UVMS's but for the current: :attr:`SimulationBatch.current` gives each a
+constant current of its own (a sweep over currents, the Gymnasium vector environment's episodes).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from uvms.telemetry import Telemetry
 
 
 class SimulationBatch:
-    """N closed-loop UVMS sharing a model, its settings and W_s, with their own states.
+    """N closed-loop UVMS sharing a model, its settings and W_s, with their own states (and currents, if set).
 
     Args:
         n: how many.
