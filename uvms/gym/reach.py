@@ -110,9 +110,8 @@ class _Task:
     """The task's arithmetic for a loop's settings, shared by the environment and its vector form (one definition)."""
 
     def __init__(self, sim: Simulation, settings: ReachTask) -> None:
-        self.settings = s = settings
-        self.frame_skip, self.tolerance, self.divergence_penalty = s.frame_skip, s.tolerance, s.divergence_penalty
-        self.target_yaw = np.radians(s.target_yaw_deg)
+        self.settings = settings
+        self.target_yaw = np.radians(settings.target_yaw_deg)
         self.dt = sim.config.dt
         kc = sim.config.kinematic
         self.scale = np.array([kc.max_ee_speed] * 3 + [kc.max_ee_rate] * 3)
@@ -162,11 +161,12 @@ class _Task:
 
     def outcome(self, p_err: np.ndarray, ang_err: np.ndarray, a: np.ndarray, held: float) -> tuple[float, bool, float]:
         """After a step flown with action a: (reward, success, how long the target has been held [s])."""
-        reached = bool(np.linalg.norm(p_err) < self.tolerance[0] and np.linalg.norm(ang_err) < self.tolerance[1])
-        held = held + self.frame_skip * self.dt if reached else 0.0
+        s = self.settings
+        reached = bool(np.linalg.norm(p_err) < s.tolerance[0] and np.linalg.norm(ang_err) < s.tolerance[1])
+        held = held + s.frame_skip * self.dt if reached else 0.0
         reward = -(np.linalg.norm(p_err) + 0.1 * np.linalg.norm(ang_err)) - 0.01 * float(a @ a)
-        reward += self.settings.hold_bonus if reached else 0.0
-        return float(reward), held >= self.settings.hold_time - 1e-9, held
+        reward += s.hold_bonus if reached else 0.0
+        return float(reward), held >= s.hold_time - 1e-9, held
 
     @staticmethod
     def info(p_err: np.ndarray, ang_err: np.ndarray, tel: Telemetry, held: float, success: bool) -> dict[str, Any]:
@@ -219,13 +219,13 @@ class ReachAndHoldEnv(gym.Env[np.ndarray, np.ndarray]):
         task = self.task
         a, twist = task.twist(action)
         try:
-            for _ in range(task.frame_skip):
+            for _ in range(task.settings.frame_skip):
                 tel = self.sim.step(twist, "vehicle")
         except SimulationDiverged:
             tel = self.sim.telemetry
             p_err, ang_err = self._errors(tel)
             info = {**task.info(p_err, ang_err, tel, self._held, False), "diverged": True}
-            return task.observe(p_err, ang_err, tel), -task.divergence_penalty, True, False, info
+            return task.observe(p_err, ang_err, tel), -task.settings.divergence_penalty, True, False, info
         p_err, ang_err = self._errors(tel)
         reward, success, self._held = task.outcome(p_err, ang_err, a, self._held)
         return (
@@ -333,8 +333,7 @@ class ReachAndHoldVectorEnv(VectorEnv):
         """Every episode one step (``frame_skip`` periods of its twist); the ended ones start anew."""
         N, task, batch = self.num_envs, self.task, self.batch
         a, twists = task.twist(np.reshape(actions, (N, 6)))
-        was_diverged = np.array([bool(d) for d in batch.diverged])
-        for _ in range(task.frame_skip):
+        for _ in range(task.settings.frame_skip):
             batch.step(twists, "vehicle")
         # the episodes that had ended start anew (their step's periods were flown and are dropped)
         restart = self._autoreset
@@ -352,8 +351,8 @@ class ReachAndHoldVectorEnv(VectorEnv):
             else:
                 tel = batch.telemetry(k)
                 obs[k] = task.observe(p_err[k], ang_err[k], tel)
-                if diverged[k] and not was_diverged[k]:
-                    rewards[k], terminated[k] = -task.divergence_penalty, True
+                if diverged[k]:  # in this step: a diverged episode ended, and restarts at the next
+                    rewards[k], terminated[k] = -task.settings.divergence_penalty, True
                     info = {**task.info(p_err[k], ang_err[k], tel, self._held[k], False), "diverged": True}
                 else:
                     rewards[k], success, self._held[k] = task.outcome(p_err[k], ang_err[k], a[k], self._held[k])
