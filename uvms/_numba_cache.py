@@ -21,6 +21,19 @@ kernels cold (``build_simulation``, runs alternating with the code before): 54.3
 against 59.9 and 63.0 s, the same bits. A kernel with several compiled callers stays a function
 of its own: inlined, every caller would type it again (``uvms.geometry.so3``).
 
+The small helpers of the dynamics' per-body loops (``uvms.dynamics.bodies``' products and sums,
+``restoring.wrench``, the body Jacobian, the Cholesky factor and solve) are declared
+``forceinline=True``: numba types them once, as above, and LLVM inlines their machine code into
+each caller (the ``alwaysinline`` attribute), which level 1's inliner would not do for functions
+of their size. Called as functions, each of their ~60 calls per dynamics evaluation passed some
+twenty array fields on the stack. No arithmetic moves (LLVM reorders no floating-point operation
+without fastmath): the same bits. ``uv run uvms bench closed_loop batch``, two runs each,
+alternating: the plant step in the 8 ms period 50.7 and 52.3 us before, 44.8 and 48.9 us after;
+``SimulationBatch(64)`` at 8 ms 69.0 and 67.3 us per UVMS-period on one thread before, 59.9 and
+61.7 us after; ``uvms serve``'s cold start 28.2 and 27.3 s against 25.8 and 27.6 s (``uvms bench
+--server``'s starts, alternating). Inlining more than these (the damping and added-mass helpers,
+the quaternion and chain kernels) made the batch no faster and the cold start 29.0-30.3 s.
+
 Every kernel is declared with this module's :func:`njit`, numba's with the package's options: it
 generates no C-callable wrapper, which numba builds for each compiled function so that it can be
 passed around as a first-class function value (no kernel here is). A kernel that only kernels

@@ -97,7 +97,7 @@ def dot(a: np.ndarray, b: np.ndarray) -> float:
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True)
 def cholesky(A: np.ndarray, shift: float, L: np.ndarray) -> bool:
     """The lower Cholesky factor of A - shift I (A (n, n) symmetric, its lower triangle read) into L.
 
@@ -121,7 +121,7 @@ def cholesky(A: np.ndarray, shift: float, L: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True)
 def cholesky_solve(L: np.ndarray, b: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
     """Solve L L^T x = b into ``out`` (n,), L from :func:`cholesky`; y (n,) is scratch."""
     n = L.shape[0]

@@ -46,7 +46,7 @@ BODY_COLUMNS = 20
 VCB = 11  # the row of the 6-vectors of :func:`buffers` that :func:`_prepare` leaves R_0b^T v_c in
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _add_JtX(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     """out[:ncol] += J[:, :ncol]^T x for one body's Jacobian J (6, 6 + n)."""
     for c in range(ncol):
@@ -92,7 +92,7 @@ def _add_JtAJ(J: np.ndarray, A: np.ndarray, ncol: int, AJ: np.ndarray, out: np.n
                 out[c, a] += s
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -101,7 +101,7 @@ def _matvec6(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
         out[r] = s
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True)
 def _matvec_J(J: np.ndarray, x: np.ndarray, ncol: int, out: np.ndarray) -> None:
     for r in range(6):
         s = 0.0
@@ -149,7 +149,7 @@ def _kinematics(dh, xi, zeta, flow, R_0b, R_b, p_b, J, zeta_r, a_c, axes, vcb):
             a_c[r] -= R_0b[0, r] * cd[0] + R_0b[1, r] * cd[1] + R_0b[2, r] * cd[2]
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _changing(flow: np.ndarray) -> bool:
     """Whether the water accelerates along the vehicle's path or by itself (rows c_dot, a_f of a flow)."""
     for r in range(1, 3):
@@ -159,7 +159,7 @@ def _changing(flow: np.ndarray) -> bool:
     return False
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _froude_krylov(R_0b, R_bi, row, env, a_f, F, out):
     """Froude-Krylov wrench rho nabla_i R_i0 a_f at CB on one body, at its origin, in F_i (see ``current``)."""
     lift = env[1] * row[VOLUME]
@@ -184,14 +184,14 @@ def _prepare(dh, xi, zeta, flow, buf):
     return R_0b, R_b, J, zeta_r, a_c
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _restoring(R_0b, R_bi, row, env, up, scratch, W):
     """Gravity plus buoyancy wrench W on one body (eq. 2.113), from its parameter row."""
     _body_up(R_0b, R_bi, up)
     restoring.wrench(up, row[MASS], row[VOLUME], row[R_CG], row[R_CB], env, scratch, W)
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _body_up(R_0b: np.ndarray, R_bi: np.ndarray, out: np.ndarray) -> None:
     """R_i0 e_z = R_bi^T R_0b^T e_z: the inertial up direction in F_i."""
     for r in range(3):
@@ -363,14 +363,14 @@ def bias_into(dh, body, MA, env, xi, zeta, flow, MRB, rigid, M_out, b_out, buf):
     return w_max
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _body_current(R_0b: np.ndarray, vc: np.ndarray, out: np.ndarray) -> None:
     """R_0b^T v_c: the current's velocity in F_b's axes."""
     for r in range(3):
         out[r] = R_0b[0, r] * vc[0] + R_0b[1, r] * vc[1] + R_0b[2, r] * vc[2]
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _add_congruence(J: np.ndarray, A: np.ndarray, AJ: np.ndarray, out: np.ndarray) -> None:
     """Add Ad^T A Ad to out (6, 6) for a symmetric A (6, 6), Ad = J[:, :6] = Ad_{g_bi}^-1 (lower left block 0)."""
     for r in range(6):
@@ -389,7 +389,7 @@ def _add_congruence(J: np.ndarray, A: np.ndarray, AJ: np.ndarray, out: np.ndarra
                 out[c, a] += s
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True)
 def _jdot_times(
     J: np.ndarray, qd: np.ndarray, x: np.ndarray, ncol: int, P: np.ndarray, W: np.ndarray, out: np.ndarray
 ) -> None:
@@ -402,26 +402,40 @@ def _jdot_times(
     sum_j q_dot_j col_j, the joints' share of the body's twist: the six vehicle columns of
     J_i0_dot are col_c x W_0.
     """
-    for r in range(6):
-        P[r] = 0.0
-        W[r] = 0.0
-        out[r] = 0.0
+    # the sums run in locals, not in P, W and out: numba cannot tell the arrays apart, so an
+    # element summed in place is stored and loaded again at every column (the same arithmetic)
+    p0 = p1 = p2 = p3 = p4 = p5 = 0.0
+    w0 = w1 = w2 = w3 = w4 = w5 = 0.0
+    o0 = o1 = o2 = o3 = o4 = o5 = 0.0
     for c in range(ncol):
+        j0, j1, j2, j3, j4, j5 = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
         if c >= 6:
             w = qd[c - 6]
-            for r in range(6):
-                W[r] += w * J[r, c]
-            out[0] += w * (P[4] * J[2, c] - P[5] * J[1, c] + P[1] * J[5, c] - P[2] * J[4, c])
-            out[1] += w * (P[5] * J[0, c] - P[3] * J[2, c] + P[2] * J[3, c] - P[0] * J[5, c])
-            out[2] += w * (P[3] * J[1, c] - P[4] * J[0, c] + P[0] * J[4, c] - P[1] * J[3, c])
-            out[3] += w * (P[4] * J[5, c] - P[5] * J[4, c])
-            out[4] += w * (P[5] * J[3, c] - P[3] * J[5, c])
-            out[5] += w * (P[3] * J[4, c] - P[4] * J[3, c])
-        for r in range(6):
-            P[r] += x[c] * J[r, c]
+            w0 += w * j0
+            w1 += w * j1
+            w2 += w * j2
+            w3 += w * j3
+            w4 += w * j4
+            w5 += w * j5
+            o0 += w * (p4 * j2 - p5 * j1 + p1 * j5 - p2 * j4)
+            o1 += w * (p5 * j0 - p3 * j2 + p2 * j3 - p0 * j5)
+            o2 += w * (p3 * j1 - p4 * j0 + p0 * j4 - p1 * j3)
+            o3 += w * (p4 * j5 - p5 * j4)
+            o4 += w * (p5 * j3 - p3 * j5)
+            o5 += w * (p3 * j4 - p4 * j3)
+        xc = x[c]
+        p0 += xc * j0
+        p1 += xc * j1
+        p2 += xc * j2
+        p3 += xc * j3
+        p4 += xc * j4
+        p5 += xc * j5
+    P[0], P[1], P[2], P[3], P[4], P[5] = p0, p1, p2, p3, p4, p5
+    W[0], W[1], W[2], W[3], W[4], W[5] = w0, w1, w2, w3, w4, w5
+    out[0], out[1], out[2], out[3], out[4], out[5] = o0, o1, o2, o3, o4, o5
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def _damp(x: np.ndarray, r_cg: np.ndarray, dd: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
     """One body's damping at CG (eq. 2.122) times a twist x at its origin: Ad^-T diag(dd) Ad^-1 x into out."""
     damping.cg_twist(x, r_cg, scratch)

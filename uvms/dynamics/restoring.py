@@ -19,7 +19,7 @@ from uvms._numba_cache import njit
 from uvms.dynamics.damping import wrench_at_origin
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True)
 def wrench(
     up: np.ndarray,
     mass: float,

@@ -55,7 +55,7 @@ def _solve_spd(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     solve_spd_into(A, b, out, np.empty((n, n)), np.empty(n))
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def solve_spd_into(A: np.ndarray, b: np.ndarray, out: np.ndarray, L: np.ndarray, y: np.ndarray) -> None:
     """:func:`_solve_spd` with its scratch L (n, n) and y (n,) (overwritten; only L's lower triangle is used)."""
     if not linalg.cholesky(A, 0.0, L):

@@ -222,7 +222,7 @@ def body_jacobians(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, J: np.nda
         body_jacobian(R_b, p_b, axes, i, J[i])
 
 
-@njit(cache=True, no_cpython_wrapper=True)
+@njit(cache=True, no_cpython_wrapper=True, forceinline=True)
 def body_jacobian(R_b: np.ndarray, p_b: np.ndarray, axes: np.ndarray, i: int, J: np.ndarray) -> None:
     """The body Jacobian J_i0 of eq. 2.48 of body i (0 = the vehicle, n = the end effector) into J (6, 6 + n).
 
