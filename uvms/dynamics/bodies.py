@@ -411,12 +411,7 @@ def _jdot_times(
         j0, j1, j2, j3, j4, j5 = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
         if c >= 6:
             w = qd[c - 6]
-            w0 += w * j0
-            w1 += w * j1
-            w2 += w * j2
-            w3 += w * j3
-            w4 += w * j4
-            w5 += w * j5
+            w0, w1, w2, w3, w4, w5 = w0 + w * j0, w1 + w * j1, w2 + w * j2, w3 + w * j3, w4 + w * j4, w5 + w * j5
             o0 += w * (p4 * j2 - p5 * j1 + p1 * j5 - p2 * j4)
             o1 += w * (p5 * j0 - p3 * j2 + p2 * j3 - p0 * j5)
             o2 += w * (p3 * j1 - p4 * j0 + p0 * j4 - p1 * j3)
@@ -424,12 +419,7 @@ def _jdot_times(
             o4 += w * (p5 * j3 - p3 * j5)
             o5 += w * (p3 * j4 - p4 * j3)
         xc = x[c]
-        p0 += xc * j0
-        p1 += xc * j1
-        p2 += xc * j2
-        p3 += xc * j3
-        p4 += xc * j4
-        p5 += xc * j5
+        p0, p1, p2, p3, p4, p5 = p0 + xc * j0, p1 + xc * j1, p2 + xc * j2, p3 + xc * j3, p4 + xc * j4, p5 + xc * j5
     P[0], P[1], P[2], P[3], P[4], P[5] = p0, p1, p2, p3, p4, p5
     W[0], W[1], W[2], W[3], W[4], W[5] = w0, w1, w2, w3, w4, w5
     out[0], out[1], out[2], out[3], out[4], out[5] = o0, o1, o2, o3, o4, o5
