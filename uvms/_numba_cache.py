@@ -30,9 +30,11 @@ twenty array fields on the stack. No arithmetic moves (LLVM reorders no floating
 without fastmath): the same bits. ``uv run uvms bench closed_loop batch``, two runs each,
 alternating: the plant step in the 8 ms period 50.7 and 52.3 us before, 44.8 and 48.9 us after;
 ``SimulationBatch(64)`` at 8 ms 69.0 and 67.3 us per UVMS-period on one thread before, 59.9 and
-61.7 us after; ``uvms serve``'s cold start 28.2 and 27.3 s against 25.8 and 27.6 s (``uvms bench
---server``'s starts, alternating). Inlining more than these (the damping and added-mass helpers,
-the quaternion and chain kernels) made the batch no faster and the cold start 29.0-30.3 s.
+61.7 us after; ``uvms serve``'s cold start 31.0 s against 30.3 s on average over eight pairs of
+cold starts run one after the other (27.3-36.4 s against 25.8-35.5 s: the host's speed drifted by
+a fifth within the hour; ``server.bench.time_start``). Inlining more than these (the damping and
+added-mass helpers, the quaternion and chain kernels) made the batch no faster and the cold start
+29.0-30.3 s against 27.5 and 27.7 s that hour.
 
 Every kernel is declared with this module's :func:`njit`, numba's with the package's options: it
 generates no C-callable wrapper, which numba builds for each compiled function so that it can be
