@@ -206,6 +206,33 @@ def test_a_batch_refuses_a_bad_current_and_changes_nothing():
     assert np.array_equal(batch.current, [[0.2, 0.0, 0.0]] * 3)
 
 
+def test_a_tripped_watchdog_holds_its_uvms_and_a_twist_at_rest_lets_go_as_in_a_simulation():
+    """A current no thruster holds against trips UVMS 1's watchdog; the others fly on, it is held, then let go."""
+    model = uvms.load_model()
+    cfg = ControlConfig.of_model(model)
+    batch = SimulationBatch(N, model, cfg)
+    sims = [Simulation(model, cfg) for _ in range(N)]
+    currents = np.zeros((N, 3))
+    currents[1, 0] = 3.0
+    batch.current = currents
+    for sim, c in zip(sims, currents, strict=True):
+        sim.current = c
+    rng = np.random.default_rng(5)
+    twists = np.zeros((2500, N, 6))
+    twists[:, [0, 2, 3]] = rng.uniform(-0.05, 0.05, (3, 6))
+    _fly(batch, sims, twists, "vehicle")
+    assert batch.trip[1].startswith("watchdog: end-effector tracking error") and batch.trip[0] == ""
+    batch.current = np.zeros(3)
+    for sim in sims:
+        sim.current = np.zeros(3)
+    twists = np.zeros((1500, N, 6))
+    twists[1000:, 1] = [0.05, 0.0, 0.0, 0.0, 0.0, 0.02]  # once at rest: the twist lets go
+    _fly(batch, sims, twists[:1000], "world")
+    assert batch.trip[1].startswith("watchdog")
+    _fly(batch, sims, twists[1000:], "world")
+    assert batch.trip == [""] * N == [sim.state().trip for sim in sims]
+
+
 @settings(max_examples=8, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),

@@ -1,7 +1,8 @@
 """The control period of the closed loop fused into compiled calls (thesis Fig. 3.1), for one UVMS or many.
 
 A period, from the pilot's twist already validated, in the tool frame and clipped
-(``uvms.control.command.tool_twist``), is
+(``uvms.control.command.tool_twist``; a batch resolves its pilots' twists with its compiled twin,
+:func:`resolve_twist`), is
 1. J_e0 at the reference xi_d (eqs. 2.48-2.50) and the kinematic control
    (``uvms.control.period.kinematic_control``: the arm's dexterity factor, governor, CLIK,
    Algorithms 1-2, eqs. 3.36-3.50), one compiled call;
@@ -36,14 +37,53 @@ from uvms import linalg
 from uvms._numba_cache import njit
 from uvms.control import period, reference, smc, watchdog
 from uvms.dynamics import current as water
+from uvms.geometry.quaternion import rotation
 from uvms.integrator import rk4
 from uvms.kinematics import dh
 
 DYNAMIC, KINEMATIC = 0, 1  # the plant of a period (``mode``)
+TOOL, VEHICLE, WORLD = range(3)  # the pilot's frames, as ``command.FRAMES`` orders them
 # SMC settings packed for the period: entries of ``smc_scalars`` and rows of ``smc_vectors`` (nv,)
 LAM, ATTITUDE, EPSILON, TAU_LIMIT, SCALE = 0, 1, 2, 3, slice(4, 9)
 KI, KD, KS, INTEGRAL_LIMIT = range(4)
 N_CHECKS = 5  # the watchdog's values (``watchdog.CHECKS``)
+
+
+@njit(cache=True, inline="always")
+def resolve_twist(twist, frame, Q_0b_d, g_be_d, max_speed, max_rate, R_0b, V):
+    """``uvms.control.command.tool_twist``'s resolution of a finite pilot twist (6,), compiled: into V (6,).
+
+    Operation for operation the same arithmetic (the same bits): the twist's parts in F_e, from
+    F_b with R_be (the top-left 3 x 3 of g_be_d) for ``frame`` VEHICLE, from F_0 with R_0b (of the
+    quaternion Q_0b_d (4,), into the scratch R_0b (3, 3)) and then R_be for WORLD; each part clipped
+    to its norm limit [m/s, rad/s] (the norms of the twist as given). ``frame``: the index of its
+    name in ``command.FRAMES``. A batch resolves its rows in its one call with it.
+    """
+    vx, vy, vz, wx, wy, wz = twist[0], twist[1], twist[2], twist[3], twist[4], twist[5]
+    n_v = np.sqrt(vx * vx + vy * vy + vz * vz)
+    n_w = np.sqrt(wx * wx + wy * wy + wz * wz)
+    if frame == WORLD:
+        rotation(Q_0b_d, R_0b)
+        vx, vy, vz = _transposed_times(R_0b, vx, vy, vz)
+        wx, wy, wz = _transposed_times(R_0b, wx, wy, wz)
+    if frame != TOOL:
+        vx, vy, vz = _transposed_times(g_be_d, vx, vy, vz)
+        wx, wy, wz = _transposed_times(g_be_d, wx, wy, wz)
+    # tool_twist's factor, 1.0 below the limit: x * 1.0 is x, so an unclipped tool twist is itself
+    k_v = max_speed / n_v if n_v > max_speed else 1.0
+    k_w = max_rate / n_w if n_w > max_rate else 1.0
+    V[0], V[1], V[2] = vx * k_v, vy * k_v, vz * k_v
+    V[3], V[4], V[5] = wx * k_w, wy * k_w, wz * k_w
+
+
+@njit(cache=True, inline="always")
+def _transposed_times(R, x, y, z):
+    """R^T [x, y, z] with R the top-left 3 x 3 of R, summed as ``tool_twist`` sums it."""
+    return (
+        R[0, 0] * x + R[1, 0] * y + R[2, 0] * z,
+        R[0, 1] * x + R[1, 1] * y + R[2, 1] * z,
+        R[0, 2] * x + R[1, 2] * y + R[2, 2] * z,
+    )
 
 
 @njit(cache=True)
@@ -169,32 +209,63 @@ def advance(
 
 @njit(cache=True, parallel=True)
 def advance_many(
-    mode, active, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev, event_flags, grad_prev,
-    w_joint_prev, z, uniform, chain, sigma_arm, ws_V, ws_F, ws_cells, ws_col_start, ws_col_tris, ws_lo, ws_inv_h,
-    ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v, w_vehicle, governor_limits,
-    event_scalars, event_vectors, shaping, limits, profile, chain_, body, MA, env, MRB, stiffness, q_min_, q_max_, dt,
-    smc_scalars, Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, cases, grad, w_joint, w, zeta_d, zeta_d_dot,
-    xi_d_next, pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next, checks, task_scale,
-    status, check,
+    mode, active, twist, frame, max_speed, max_rate, V_in, xi, zeta, xi_d, zeta_d_prev, pq_cmd_prev, poses, nu_prev,
+    event_flags, grad_prev, w_joint_prev, z, uniform, chain, sigma_arm, ws_V, ws_F, ws_cells, ws_col_start,
+    ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max, q_lo, q_hi, M_v,
+    w_vehicle, governor_limits, event_scalars, event_vectors, shaping, limits, profile, chain_, body, MA, env, MRB,
+    stiffness, q_min_, q_max_, dt, smc_scalars, Kq, smc_vectors, watchdog_limits, V, pq_cmd, nu_d, grad, w_joint, w,
+    zeta_d, zeta_d_dot, xi_d_next, pq_next, tau, saturated, xi_next, zeta_next, zeta_free, stop, z_next, poses_next,
+    checks, task_scale, status, check, t, t_next, limit_flags, event_cases, event_flags_next, holding, actuators_off,
 ):  # fmt: skip
     """:func:`advance` for every UVMS k with ``active[k]``: the arguments per UVMS with a leading axis N.
 
-    ``uniform`` is (N, 2, 3): each UVMS's water. The model, W_s and settings are shared. Writes
+    Each pilot's twist (N, 6), finite, in ``frame`` (:data:`TOOL`, ...) goes to V_in (N, 6) by
+    :func:`resolve_twist` with the speed limits [m/s, rad/s]. ``uniform`` is (N, 2, 3): each UVMS's
+    water. The model, W_s and settings are shared. Writes
     row k of every output, and task_scale[k], status[k], check[k] (N,) for what :func:`advance`
-    returns; rows of inactive UVMS are left as they are. The UVMS are independent, so they run on
-    numba's threads (``numba.set_num_threads`` in the calling thread chooses how many); each
-    writes only its rows, and its arithmetic is the same whichever thread runs it.
+    returns; rows of inactive UVMS are left as they are. The kinematic control's cases
+    (``period.kinematic_control``) go to the loop state's rows as ``Simulation.step`` keeps them:
+    limit_flags (N,), event_cases (N, 2), event_flags_next (N, 2) bool; t_next = t + dt, and
+    holding and actuators_off cleared. The UVMS are independent, so they run on numba's threads
+    (``numba.set_num_threads`` in the calling thread chooses how many); each writes only its rows,
+    and its arithmetic is the same whichever thread runs it.
+
+    Returns:
+        (how many blew up (status < 0), how many have a joint on its hard stop, how many
+        violated a watchdog check): the caller's rare cases, found without a pass of its own.
     """
+    n_diverged = 0
+    n_stopped = 0
+    n_tripped = 0
     for k in prange(active.shape[0]):
         if not active[k]:
             continue
+        cases = np.empty(5, dtype=np.int64)
+        R_0b = np.empty((3, 3))
+        resolve_twist(twist[k], frame, xi_d[k][3:7], poses[k, 2], max_speed, max_rate, R_0b, V_in[k])
         task_scale[k], status[k], check[k] = advance(
             mode, V_in[k], xi[k], zeta[k], xi_d[k], zeta_d_prev[k], pq_cmd_prev[k], poses[k], nu_prev[k],
             event_flags[k], grad_prev[k], w_joint_prev[k], z[k], uniform[k], chain, sigma_arm, ws_V, ws_F, ws_cells,
             ws_col_start, ws_col_tris, ws_lo, ws_inv_h, ws_boxes, ws_nodes, ws_order, p_bs, wi_radius, q_min, q_max,
             q_lo, q_hi, M_v, w_vehicle, governor_limits, event_scalars, event_vectors, shaping, limits, profile, chain_,
             body, MA, env, MRB, stiffness, q_min_, q_max_, dt, smc_scalars, Kq, smc_vectors, watchdog_limits,
-            V[k], pq_cmd[k], nu_d[k], cases[k], grad[k], w_joint[k], w[k], zeta_d[k], zeta_d_dot[k], xi_d_next[k],
+            V[k], pq_cmd[k], nu_d[k], cases, grad[k], w_joint[k], w[k], zeta_d[k], zeta_d_dot[k], xi_d_next[k],
             pq_next[k], tau[k], saturated[k], xi_next[k], zeta_next[k], zeta_free[k], stop[k], z_next[k],
             poses_next[k], checks[k],
         )  # fmt: skip
+        t_next[k] = t[k] + dt
+        limit_flags[k] = cases[0]
+        event_cases[k, 0], event_cases[k, 1] = cases[1], cases[2]
+        event_flags_next[k, 0], event_flags_next[k, 1] = cases[3] != 0, cases[4] != 0
+        holding[k] = False
+        actuators_off[k] = False
+        if status[k] < 0:
+            n_diverged += 1
+            continue
+        for j in range(stop.shape[1]):
+            if stop[k, j]:
+                n_stopped += 1
+                break
+        if check[k] >= 0:
+            n_tripped += 1
+    return n_diverged, n_stopped, n_tripped

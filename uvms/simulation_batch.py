@@ -25,7 +25,7 @@ import numpy as np
 
 from uvms import closed_loop
 from uvms.control import redundancy, vehicle, watchdog
-from uvms.control.command import tool_twists
+from uvms.control.command import frame_index, tool_twist
 from uvms.control.config import ControlConfig
 from uvms.dynamics.current import Water, WaterState
 from uvms.errors import CommandError, ConfigError, SimulationDiverged
@@ -82,10 +82,22 @@ class SimulationBatch:
 
     # -- state ---------------------------------------------------------------------------------
     def _allocate(self, st: LoopState) -> None:
-        """Fresh (N, ...) arrays shaped as the loop state st (the next step's outputs go there)."""
-        N = self.n
+        """Fresh (N, ...) arrays shaped as the loop state st (the next step's outputs go there); a step's scratch."""
+        N, m = self.n, self.model
         rows = self._rows(st)
         self._a = {k: np.empty((N, *np.shape(v)), dtype=np.asarray(v).dtype) for k, v in rows.items()}
+        # the last step's state arrays that no read hands out: the next step writes its state there
+        self._spare: dict[str, np.ndarray] = {}
+        # the period's outputs that are not loop state, read within a step only
+        nv, n = m.nv, m.n_joints
+        self._scratch = {
+            "V_in": np.empty((N, 6)), "uniform": np.empty((N, 2, 3)), "checks": np.empty((N, closed_loop.N_CHECKS)),
+            "task_scale": np.empty(N), "status": np.zeros(N, dtype=np.int64), "check": np.full(N, -1, dtype=np.int64),
+            "V": np.empty((N, 6)), "pq_cmd": np.empty((N, 7)), "w": np.empty((N, nv)), "zeta_free": np.empty((N, nv)),
+            "saturated": np.empty((N, nv), dtype=bool), "stop": np.empty((N, n), dtype=bool),
+        }  # fmt: skip
+        # active when every UVMS flies (writable, as a step's own mask: one compiled signature; never written)
+        self._everyone = np.ones(N, dtype=bool)
 
     @staticmethod
     def _rows(st: LoopState) -> dict[str, Any]:
@@ -214,6 +226,7 @@ class SimulationBatch:
         period[changed] = 0
         self._a["water_period"] = period
         self._a["water_values"] = np.empty((N, 0))  # a constant current has no process values
+        self._spare = {}
 
     # -- the loop ------------------------------------------------------------------------------
     def step(self, ee_twist: Any = None, frame: str = "tool") -> None:
@@ -225,10 +238,12 @@ class SimulationBatch:
             CommandError: not (N, 6) or (6,) finite numbers, or an unknown frame (nothing is stepped).
         """
         N, m, sim = self.n, self.model, self._sim
+        frame_code = frame_index(frame)
         try:
-            raw = np.asarray(np.zeros(6) if ee_twist is None else ee_twist, dtype=float)
+            # a writable C array of floats (the period's one compiled signature), the caller's left as it is
+            raw = np.array(np.zeros(6) if ee_twist is None else ee_twist, dtype=float)
             if raw.shape != (N, 6):
-                raw = np.broadcast_to(raw, (N, 6))
+                raw = np.broadcast_to(raw, (N, 6)).copy()
         except (TypeError, ValueError):
             raise CommandError(f"expected (N = {N}, 6) or (6,) numbers, got {ee_twist!r}", loc=("twist",)) from None
         if not np.isfinite(raw).all():
@@ -236,60 +251,73 @@ class SimulationBatch:
             raise CommandError(f"expected finite numbers, got {raw[first].tolist()}", loc=("twist", first))
         old = self._a
         kc = self.config.kinematic
-        limits = (kc.max_ee_speed, kc.max_ee_rate)
-        # Simulation.step's frame and clip, for all rows at once
-        R_0b = np.array([rotation_matrix(Q) for Q in old["xi_d"][:, 3:7]]) if frame == "world" else None
-        V_in = tool_twists(raw, frame, R_0b, old["poses"][:, 2, 0:3, 0:3], limits)[0]
-        moving = V_in.any(axis=1)
-        tripped = self._trip != ""
-        blown = self._diverged != ""
-        rare = self.estop | (tripped & ~moving) | blown
-        if m.thrusters is not None:
-            rare[:] = True
-        for k in _where(tripped & moving & ~rare):
-            rare[k] = not _at_rest(old["zeta"][k])
-        active = ~rare
-        new = {key: np.empty_like(v) for key, v in old.items()}
-        uniform = np.empty((N, 2, 3))
-        flying = np.flatnonzero(active)
+        # who flies: in the common case every UVMS (none held, none blown up, no thrusters), found by one test each
+        everyone = m.thrusters is None and not (self.estop.any() or any(self._trip) or any(self._diverged))
+        sel: slice | np.ndarray = slice(None)  # the rows that fly
+        if everyone:
+            active, rare = self._everyone, None
+        else:
+            blown = self._diverged != ""
+            rare = self.estop | blown
+            if m.thrusters is not None:
+                rare[:] = True
+            # a tripped watchdog lets go at a twist once the plant is at rest (Simulation.step's test)
+            limits = (kc.max_ee_speed, kc.max_ee_rate)
+            for k in _where((self._trip != "") & ~rare):
+                R_0b = rotation_matrix(old["xi_d"][k, 3:7]) if frame == "world" else None
+                V_k = tool_twist(raw[k], frame, R_0b, old["poses"][k, 2, 0:3, 0:3], limits)[0]
+                rare[k] = not (V_k.any() and _at_rest(old["zeta"][k]))
+            active = ~rare
+            sel = np.flatnonzero(active)
+        # the state arrays a read hands out are new every step; the others take the last step's arrays
+        new = {**self._spare}
+        for key in _HANDED_OUT if len(new) else old:
+            new[key] = np.empty_like(old[key])
+        new["thrust"] = old["thrust"]  # the thrusters' state: only Simulation's path (a rare row) changes it
+        sc = self._scratch
+        uniform = sc["uniform"]
         if self._waters is not None:
             # each UVMS's own constant current: Water.advance's field, v_c and no rate
-            uniform[flying] = 0.0
-            uniform[flying, 0] = self._currents[flying]
-            new["water_period"][flying] = old["water_period"][flying] + 1
-            new["water_values"][flying] = old["water_values"][flying]
+            uniform[sel] = 0.0
+            uniform[sel, 0] = self._currents[sel]
+            new["water_period"][sel] = old["water_period"][sel] + 1
+            new["water_values"][sel] = old["water_values"][sel]
         else:
             # the water of each UVMS: a function of its period index alone (one setting, one seed)
             water = sim._water
-            periods = old["water_period"][flying]
+            periods = old["water_period"][sel]
             # one period in the common case (no UVMS reset on its own), found without sorting
-            for p in periods[:1].tolist() if (periods == periods[:1]).all() else np.unique(periods).tolist():
-                rows = flying[periods == p]
-                after, uniform[rows] = water.advance(WaterState(p, old["water_values"][rows[0]]))
+            if len(periods) and (periods == periods[0]).all():
+                groups = [(int(periods[0]), sel)]
+            else:
+                flying = np.arange(N)[sel]
+                groups = [(p, flying[periods == p]) for p in np.unique(periods).tolist()]
+            for p, rows in groups:
+                first = 0 if isinstance(rows, slice) else rows[0]
+                after, uniform[rows] = water.advance(WaterState(p, old["water_values"][first]))
                 new["water_period"][rows] = after.period
                 new["water_values"][rows] = after.values
-        cases = np.empty((N, 5), dtype=np.int64)
-        checks = np.empty((N, closed_loop.N_CHECKS))
-        task_scale, status, check = np.empty(N), np.zeros(N, dtype=np.int64), np.full(N, -1, dtype=np.int64)
-        V, pq_cmd, w = np.empty((N, 6)), np.empty((N, 7)), np.empty((N, m.nv))
-        saturated, stop = np.empty((N, m.nv), dtype=bool), np.empty((N, m.n_joints), dtype=bool)
-        zeta_free = np.empty((N, m.nv))
         mode = closed_loop.KINEMATIC if self.config.kinematic_only else closed_loop.DYNAMIC
+        status, check, checks, stop, zeta_free = sc["status"], sc["check"], sc["checks"], sc["stop"], sc["zeta_free"]
         args = (
-            mode, active, V_in, old["xi"], old["zeta"], old["xi_d"], old["zeta_d"], old["pq_cmd"], old["poses"],
-            old["nu_d"], old["event_flags"], old["grad"], old["w_joint"], old["z"], uniform, m.chain,
+            mode, active, raw, frame_code, kc.max_ee_speed, kc.max_ee_rate, sc["V_in"], old["xi"], old["zeta"],
+            old["xi_d"], old["zeta_d"], old["pq_cmd"], old["poses"], old["nu_d"], old["event_flags"], old["grad"],
+            old["w_joint"], old["z"], uniform, m.chain,
             kc.singularity_threshold, *sim._kinematic_constants, *sim._plant_constants,
-            V, pq_cmd, new["nu_d"], cases, new["grad"], new["w_joint"], w, new["zeta_d"], new["zeta_d_dot"],
-            new["xi_d"], new["pq_cmd"], new["tau"], saturated, new["xi"], new["zeta"], zeta_free, stop, new["z"],
-            new["poses"], checks, task_scale, status, check,
+            sc["V"], sc["pq_cmd"], new["nu_d"], new["grad"], new["w_joint"], sc["w"], new["zeta_d"], new["zeta_d_dot"],
+            new["xi_d"], new["pq_cmd"], new["tau"], sc["saturated"], new["xi"], new["zeta"], zeta_free, stop, new["z"],
+            new["poses"], checks, sc["task_scale"], status, check, old["t"], new["t"], new["limit_flags"],
+            new["event_cases"], new["event_flags"], new["holding"], new["actuators_off"],
         )  # fmt: skip
         if self.threads is not None:
             numba.set_num_threads(self.threads)  # for this thread's parallel calls only
-        closed_loop.advance_many(*args)
-        for k in _where(active & (status < 0)):
-            self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
-            active[k] = False
-        if mode == closed_loop.DYNAMIC:
+        n_diverged, n_stopped, n_tripped = closed_loop.advance_many(*args)
+        if n_diverged:
+            active = active.copy()
+            for k in _where(active & (status < 0)):
+                self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
+                active[k] = False
+        if mode == closed_loop.DYNAMIC and n_stopped:
             # a joint on its stop: Simulation.step's impulse, and the watchdog after it
             for k in _where(active & stop.any(axis=1)):
                 new["zeta"][k] = sim._stopped(new["xi"][k], zeta_free[k], new["zeta"][k])
@@ -297,30 +325,24 @@ class SimulationBatch:
                     sim._watchdog_limits, new["pq_cmd"][k, 0:3], new["poses"][k, 1], new["xi"][k], new["xi_d"][k],
                     new["zeta"][k], checks[k],
                 )  # fmt: skip
-        # every UVMS flew in the common case: a slice then, cheaper than a mask (the same rows)
-        sel = slice(None) if active.all() else active
-        new["t"][sel] = old["t"][sel] + self.config.dt
-        new["limit_flags"][sel] = cases[sel, 0]
-        new["event_cases"][sel] = cases[sel, 1:3]
-        new["event_flags"][sel] = cases[sel, 3:5] != 0
-        new["thrust"][sel] = old["thrust"][sel]
-        new["holding"][sel] = False
-        new["actuators_off"][sel] = False
-        self._trip[sel] = ""
-        for k in _where(active & (check >= 0)):
-            self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
+        if not everyone:
+            self._trip[active] = ""  # (when every UVMS flew, none had a trip to clear)
+        if n_tripped or n_stopped:
+            for k in _where(active & (check >= 0)):
+                self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
-        if not active.all():
+        if not everyone or n_diverged:
             for key, v in new.items():
                 v[~active] = old[key][~active]
-        self._a = new
-        for k in _where(rare & ~blown):
-            try:
-                self._load(k).step(raw[k], frame)
-            except SimulationDiverged as exc:
-                self._diverged[k] = str(exc)
-                continue
-            self._store(k, sim.state())
+        self._a, self._spare = new, {key: v for key, v in old.items() if key not in _HANDED_OUT}
+        if rare is not None:
+            for k in _where(rare & ~blown):
+                try:
+                    self._load(k).step(raw[k], frame)
+                except SimulationDiverged as exc:
+                    self._diverged[k] = str(exc)
+                    continue
+                self._store(k, sim.state())
 
     # -- reads ---------------------------------------------------------------------------------
     def _read(self, key: str) -> np.ndarray:
@@ -377,6 +399,10 @@ class SimulationBatch:
     def diverged(self) -> list[str]:
         """Why a UVMS's plant blew up ('' = it did not); such a UVMS waits for :meth:`reset`."""
         return self._diverged.tolist()
+
+
+# the loop state's arrays that reads hand out (new every step, so a read stays what it was)
+_HANDED_OUT = ("t", "xi", "zeta", "xi_d", "zeta_d", "tau", "poses", "pq_cmd")
 
 
 def _where(mask: np.ndarray) -> list[int]:

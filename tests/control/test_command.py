@@ -1,4 +1,4 @@
-"""The pilot's twist resolved one at a time (``tool_twist``) and N at once (``tool_twists``): the same bits."""
+"""The pilot's twist resolved in Python (``tool_twist``) and in a batch's compiled period: the same bits."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from uvms.control.command import FRAMES, tool_twist, tool_twists
+from uvms.closed_loop import resolve_twist
+from uvms.control.command import FRAMES, frame_index, tool_twist
 from uvms.errors import CommandError
 from uvms.geometry.quaternion import rotation_matrix
 
@@ -17,11 +18,15 @@ LIMITS = (0.2, 0.5)  # m/s, rad/s
 component = st.one_of(st.floats(-2.0, 2.0), st.sampled_from([0.0, -0.0, 0.2, -0.5]), st.floats(-1e6, 1e6))
 
 
-def _rotations(q: np.ndarray) -> np.ndarray:
-    return np.array([rotation_matrix(Q / np.linalg.norm(Q)) for Q in q])
-
-
 quaternions = arrays(float, (4,), elements=st.floats(-1.0, 1.0)).filter(lambda Q: np.linalg.norm(Q) > 0.1)
+
+
+def _compiled(twist: np.ndarray, frame: str, Q_0b: np.ndarray, R_be: np.ndarray) -> np.ndarray:
+    g_be = np.eye(4)
+    g_be[0:3, 0:3] = R_be
+    V = np.empty(6)
+    resolve_twist(np.array(twist, dtype=float), frame_index(frame), Q_0b, g_be, *LIMITS, np.empty((3, 3)), V)
+    return V
 
 
 @settings(max_examples=60, deadline=None)
@@ -30,24 +35,23 @@ quaternions = arrays(float, (4,), elements=st.floats(-1.0, 1.0)).filter(lambda Q
     frame=st.sampled_from(FRAMES),
     data=st.data(),
 )
-def test_n_twists_at_once_are_each_twist_alone_to_the_bit(twists, frame, data):
-    n = len(twists)
-    q_0b = np.array([data.draw(quaternions) for _ in range(n)])
-    q_be = np.array([data.draw(quaternions) for _ in range(n)])
-    R_0b, R_be = _rotations(q_0b), _rotations(q_be)
-    V, clipped = tool_twists(np.array(twists), frame, R_0b, R_be, LIMITS)
-    assert V.shape == (n, 6) and clipped.shape == (n,)
-    for k in range(n):
-        one, was_clipped = tool_twist(twists[k], frame, R_0b[k], R_be[k], LIMITS)
-        assert V[k].tobytes() == one.tobytes()  # signed zeros too
-        assert bool(clipped[k]) == was_clipped
+def test_the_compiled_twist_is_the_python_twist_to_the_bit(twists, frame, data):
+    for twist in twists:
+        Q_0b = data.draw(quaternions)
+        Q_0b = Q_0b / np.linalg.norm(Q_0b)  # as the reference's quaternion, unit (R(Q) normalises it again)
+        R_be = rotation_matrix(data.draw(quaternions))
+        one, _ = tool_twist(twist, frame, rotation_matrix(Q_0b), R_be, LIMITS)
+        assert _compiled(twist, frame, Q_0b, R_be).tobytes() == one.tobytes()  # signed zeros too
 
 
 def test_the_clip_keeps_the_direction_and_an_unknown_frame_is_refused():
-    V, clipped = tool_twists(np.array([[3.0, 4.0, 0.0, 0.0, 0.0, 0.1], [0.0] * 6]), "tool", None, np.zeros((2, 3, 3)),
-                             LIMITS)  # fmt: skip
-    np.testing.assert_allclose(V[0], [0.12, 0.16, 0.0, 0.0, 0.0, 0.1])
-    assert clipped.tolist() == [True, False] and not V[1].any()
+    V, clipped = tool_twist([3.0, 4.0, 0.0, 0.0, 0.0, 0.1], "tool", None, np.zeros((3, 3)), LIMITS)
+    np.testing.assert_allclose(V, [0.12, 0.16, 0.0, 0.0, 0.0, 0.1])
+    assert clipped
+    np.testing.assert_array_equal(_compiled(np.array([3.0, 4.0, 0.0, 0.0, 0.0, 0.1]), "tool", np.array([1.0, 0, 0, 0]),
+                                            np.eye(3)), V)  # fmt: skip
+    V, clipped = tool_twist([0.0] * 6, "tool", None, np.zeros((3, 3)), LIMITS)
+    assert not clipped and not V.any()
     with pytest.raises(CommandError) as err:
-        tool_twists(np.zeros((1, 6)), "body", None, np.zeros((1, 3, 3)), LIMITS)
+        tool_twist(np.zeros(6), "body", None, np.zeros((3, 3)), LIMITS)
     assert err.value.loc == ("frame",)

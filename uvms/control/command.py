@@ -1,7 +1,9 @@
 """The pilot's command: an end-effector twist in one of three frames, validated and clipped.
 
 Pure numpy, without the compiled loop around it: the web server's process clips each pilot
-message with it before the loop sees it (and imports no numba for that).
+message with it before the loop sees it (and imports no numba for that). ``uvms.SimulationBatch``
+resolves its pilots' twists inside its compiled period with ``uvms.closed_loop.resolve_twist``, the
+same arithmetic (``tests/control/test_command.py`` holds the two to the same bits).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ def tool_twist(
     Raises:
         CommandError: not six finite numbers, or an unknown frame.
     """
-    _check_frame(frame)
+    frame_index(frame)
     try:
         V = np.array(twist, dtype=float)
     except (TypeError, ValueError):
@@ -60,39 +62,12 @@ def tool_twist(
     return np.array([vx * k_v, vy * k_v, vz * k_v, wx * k_w, wy * k_w, wz * k_w]), clipped
 
 
-def tool_twists(
-    twists: np.ndarray, frame: str, R_0b: np.ndarray | None, R_be: np.ndarray, limits: tuple[float, float]
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`tool_twist` of N twists at once, row k with R_0b[k] and R_be[k] (N, 3, 3): the same bits.
-
-    The same arithmetic in the same order, on arrays of all N twists (numpy rounds each elementwise
-    product, sum, quotient and root as Python's floats do): ``uvms.SimulationBatch`` resolves its pilots'
-    twists with it in one pass instead of N calls. ``twists`` (N, 6) must be finite (the caller's
-    check, which names the row); R_0b is read for "world" only.
-
-    Returns:
-        (V_0e (N, 6), which rows were clipped (N,) bool).
+def frame_index(frame: str) -> int:
+    """The index of a pilot's frame in :data:`FRAMES`.
 
     Raises:
         CommandError: an unknown frame.
     """
-    _check_frame(frame)
-    # rows [v; w] (N, 2, 3): each elementwise operation below is one of tool_twist's on all 2N 3-vectors
-    T = np.asarray(twists, dtype=float).reshape(-1, 2, 3)
-    sq = T * T
-    norms = np.sqrt(sq[..., 0] + sq[..., 1] + sq[..., 2])  # (N, 2): |v|, |w| of the twist as given
-    if frame != "tool":
-        # R^T x as tool_twist sums it: element j is R[0, j] x_0 + R[1, j] x_1 + R[2, j] x_2
-        for R in (R_0b, R_be) if frame == "world" else (R_be,):
-            R = np.asarray(R)[:, None]
-            T = R[..., 0, :] * T[..., 0:1] + R[..., 1, :] * T[..., 1:2] + R[..., 2, :] * T[..., 2:3]
-    bound = np.array(limits, dtype=float)
-    # tool_twist's factor: limit / norm over the limit, else limit / limit, which is 1.0 exactly (limits > 0)
-    k = bound / np.maximum(norms, bound)
-    over = norms > bound
-    return (T * k[..., None]).reshape(-1, 6), over[:, 0] | over[:, 1]
-
-
-def _check_frame(frame: str) -> None:
     if frame not in FRAMES:
         raise CommandError(f"expected one of {', '.join(FRAMES)}, got {frame!r}", loc=("frame",))
+    return FRAMES.index(frame)
