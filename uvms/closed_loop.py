@@ -49,7 +49,9 @@ KI, KD, KS, INTEGRAL_LIMIT = range(4)
 N_CHECKS = 5  # the watchdog's values (``watchdog.CHECKS``)
 
 
-@njit(cache=True, inline="always")
+# a function of its own: inlined (inline="always"), it made the batch's first use compile 1.5-2 s longer
+# (46.6, 47.0 s against 45.0, 45.3 s on an empty cache) for a call per UVMS-period
+@njit(cache=True)
 def resolve_twist(twist, frame, Q_0b_d, g_be_d, max_speed, max_rate, R_0b, V):
     """``uvms.control.command.tool_twist``'s resolution of a finite pilot twist (6,), compiled: into V (6,).
 
@@ -76,7 +78,7 @@ def resolve_twist(twist, frame, Q_0b_d, g_be_d, max_speed, max_rate, R_0b, V):
     V[3], V[4], V[5] = wx * k_w, wy * k_w, wz * k_w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _transposed_times(R, x, y, z):
     """R^T [x, y, z] with R the top-left 3 x 3 of R, summed as ``tool_twist`` sums it."""
     return (
@@ -229,14 +231,7 @@ def advance_many(
     holding and actuators_off cleared. The UVMS are independent, so they run on numba's threads
     (``numba.set_num_threads`` in the calling thread chooses how many); each writes only its rows,
     and its arithmetic is the same whichever thread runs it.
-
-    Returns:
-        (how many blew up (status < 0), how many have a joint on its hard stop, how many
-        violated a watchdog check): the caller's rare cases, found without a pass of its own.
     """
-    n_diverged = 0
-    n_stopped = 0
-    n_tripped = 0
     for k in prange(active.shape[0]):
         if not active[k]:
             continue
@@ -259,13 +254,3 @@ def advance_many(
         event_flags_next[k, 0], event_flags_next[k, 1] = cases[3] != 0, cases[4] != 0
         holding[k] = False
         actuators_off[k] = False
-        if status[k] < 0:
-            n_diverged += 1
-            continue
-        for j in range(stop.shape[1]):
-            if stop[k, j]:
-                n_stopped += 1
-                break
-        if check[k] >= 0:
-            n_tripped += 1
-    return n_diverged, n_stopped, n_tripped

@@ -311,13 +311,14 @@ class SimulationBatch:
         )  # fmt: skip
         if self.threads is not None:
             numba.set_num_threads(self.threads)  # for this thread's parallel calls only
-        n_diverged, n_stopped, n_tripped = closed_loop.advance_many(*args)
-        if n_diverged:
+        closed_loop.advance_many(*args)
+        blew_up = _where(active & (status < 0))
+        if blew_up:
             active = active.copy()
-            for k in _where(active & (status < 0)):
-                self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
-                active[k] = False
-        if mode == closed_loop.DYNAMIC and n_stopped:
+        for k in blew_up:
+            self._diverged[k] = str(diverged(int(status[k]), self.config.dt, old["zeta"][k], new["tau"][k]))
+            active[k] = False
+        if mode == closed_loop.DYNAMIC:
             # a joint on its stop: Simulation.step's impulse, and the watchdog after it
             for k in _where(active & stop.any(axis=1)):
                 new["zeta"][k] = sim._stopped(new["xi"][k], zeta_free[k], new["zeta"][k])
@@ -327,11 +328,10 @@ class SimulationBatch:
                 )  # fmt: skip
         if not everyone:
             self._trip[active] = ""  # (when every UVMS flew, none had a trip to clear)
-        if n_tripped or n_stopped:
-            for k in _where(active & (check >= 0)):
-                self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
+        for k in _where(active & (check >= 0)):
+            self._trip[k] = watchdog.describe(int(check[k]), checks[k], sim._watchdog_limits)
         # the others keep their state, or take Simulation's path one by one
-        if not everyone or n_diverged:
+        if not everyone or blew_up:
             for key, v in new.items():
                 v[~active] = old[key][~active]
         self._a, self._spare = new, {key: v for key, v in old.items() if key not in _HANDED_OUT}
