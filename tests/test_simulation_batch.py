@@ -206,6 +206,22 @@ def test_a_batch_refuses_a_bad_current_and_changes_nothing():
     assert np.array_equal(batch.current, [[0.2, 0.0, 0.0]] * 3)
 
 
+def test_what_a_read_hands_out_stays_what_it_was_and_cannot_be_written():
+    """A step writes new arrays for what reads hand out (it reuses the others' arrays every other step)."""
+    batch = SimulationBatch(N)
+    twists = _twists(4, 8)
+    batch.step(twists[0])
+    names = ("t", "xi", "zeta", "xi_d", "zeta_d", "tau", "ee_pose", "ee_pose_desired")
+    reads = {name: getattr(batch, name) for name in names}
+    kept = {name: value.copy() for name, value in reads.items()}
+    for tw in twists[1:]:
+        batch.step(tw)
+    for name in names:
+        assert np.array_equal(reads[name], kept[name]), name
+        assert not np.array_equal(getattr(batch, name), kept[name]), name  # the state moved on
+        assert not reads[name].flags.writeable, name
+
+
 def test_a_tripped_watchdog_holds_its_uvms_and_a_twist_at_rest_lets_go_as_in_a_simulation():
     """A current no thruster holds against trips UVMS 1's watchdog; the others fly on, it is held, then let go."""
     model = uvms.load_model()

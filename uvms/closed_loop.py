@@ -49,8 +49,8 @@ KI, KD, KS, INTEGRAL_LIMIT = range(4)
 N_CHECKS = 5  # the watchdog's values (``watchdog.CHECKS``)
 
 
-# a function of its own: inlined (inline="always"), it made the batch's first use compile 1.5-2 s longer
-# (46.6, 47.0 s against 45.0, 45.3 s on an empty cache) for a call per UVMS-period
+# a function of its own: inlined (inline="always"), it made the batch's first step compile 1.5-2 s longer
+# (46.6, 47.0 s against 45.0, 45.3 s after a Simulation's first step, on an empty cache), to save a call
 @njit(cache=True)
 def resolve_twist(twist, frame, Q_0b_d, g_be_d, max_speed, max_rate, R_0b, V):
     """``uvms.control.command.tool_twist``'s resolution of a finite pilot twist (6,), compiled: into V (6,).
@@ -80,7 +80,7 @@ def resolve_twist(twist, frame, Q_0b_d, g_be_d, max_speed, max_rate, R_0b, V):
 
 @njit(cache=True, forceinline=True)
 def _transposed_times(R, x, y, z):
-    """R^T [x, y, z] with R the top-left 3 x 3 of R, summed as ``tool_twist`` sums it."""
+    """R^T [x, y, z] for the rotation in the top-left 3 x 3 of ``R``, each sum in ``tool_twist``'s order."""
     return (
         R[0, 0] * x + R[1, 0] * y + R[2, 0] * z,
         R[0, 1] * x + R[1, 1] * y + R[2, 1] * z,
@@ -223,9 +223,9 @@ def advance_many(
 
     Each pilot's twist (N, 6), finite, in ``frame`` (:data:`TOOL`, ...) goes to V_in (N, 6) by
     :func:`resolve_twist` with the speed limits [m/s, rad/s]. ``uniform`` is (N, 2, 3): each UVMS's
-    water. The model, W_s and settings are shared. Writes
-    row k of every output, and task_scale[k], status[k], check[k] (N,) for what :func:`advance`
-    returns; rows of inactive UVMS are left as they are. The kinematic control's cases
+    water. The model, W_s and settings are shared. Writes row k of every output, and
+    task_scale[k], status[k], check[k] (N,) for what :func:`advance` returns; rows of inactive
+    UVMS are left as they are. The kinematic control's cases
     (``period.kinematic_control``) go to the loop state's rows as ``Simulation.step`` keeps them:
     limit_flags (N,), event_cases (N, 2), event_flags_next (N, 2) bool; t_next = t + dt, and
     holding and actuators_off cleared. The UVMS are independent, so they run on numba's threads
