@@ -346,6 +346,8 @@ class SimulationBatch:
 
     # -- reads ---------------------------------------------------------------------------------
     def _read(self, key: str) -> np.ndarray:
+        """A read-only view of a state array that a step writes anew (one of ``_HANDED_OUT``: the others are reused)."""
+        assert key in _HANDED_OUT, key
         view = self._a[key].view()
         view.flags.writeable = False
         return view
